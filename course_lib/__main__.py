@@ -52,6 +52,22 @@ def _cmd_derive(args) -> int:
     return 0
 
 
+def _cmd_regenerate(args) -> int:
+    changed = []
+    if "keys" in args.what:
+        from .grading import GradingSetupError, update_keys
+
+        try:
+            changed += update_keys(check_only=args.check)
+        except GradingSetupError as exc:
+            raise CommandError(str(exc)) from None
+    for line in changed:
+        print(("would update " if args.check else "updated ") + line)
+    if not changed:
+        print("everything up to date")
+    return 1 if (args.check and changed) else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with one sub-parser per command."""
     parser = argparse.ArgumentParser(prog="python -m course_lib",
@@ -69,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_derive)
     from .grading import add_commands
     add_commands(sub)
+    r = sub.add_parser("regenerate", help="regenerate generated files of the course",
+                       description="Regenerate generated files: 'keys' recomputes the answer keys of the "
+                                   "check cells of the instructor notebooks from a trusted run.")
+    r.add_argument("what", nargs="*", choices=["keys"], default=["keys"])
+    r.add_argument("--check", action="store_true", help="only report what would change; exit 1 if anything would")
+    r.set_defaults(func=_cmd_regenerate)
     return parser
 
 

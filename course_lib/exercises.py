@@ -1,59 +1,109 @@
-"""Exercise checks and the exercise cell format of the course notebooks.
+"""Exercises in the course notebooks: the cell format, the students' self-checks, and the answer hand-over.
 
-A notebook exercise is a pair of code cells (the full format is in
-``docs/exercises.md``):
+An exercise (the full format is in ``docs/exercises.md``) is
 
-* the *exercise cell*, tagged ``exercise``, whose first line is
-  ``# EXERCISE <id>: <one-line task>`` and whose reference solution sits
-  between the lines ``# BEGIN SOLUTION`` and ``# END SOLUTION``;
-* the *check cell* right after it, tagged ``check``, whose first two lines are
-  ``# NBVAL_CHECK_OUTPUT`` and ``# CHECK <id>``, and which calls
-  :func:`check_close` or :func:`check_true`.
+* an *exercise cell*, tagged ``exercise``, whose first line is the header
+  ``# EXERCISE <id> [<kind>, <points> points]: <one-line task>`` (the bracket is optional and means
+  ``[compute, 1 point]``) and whose reference solution sits between ``# BEGIN SOLUTION`` and
+  ``# END SOLUTION``; a written answer (kind ``explain``) is a markdown cell tagged ``answer`` whose
+  first line is the same header inside an HTML comment;
+* a *check cell* after it, tagged ``check``, starting ``# NBVAL_CHECK_OUTPUT`` and ``# CHECK <id>``,
+  which calls :func:`check` with the student's answer and a *key*;
+* optionally *hidden checks*, cells tagged ``hidden`` starting ``# HIDDEN <id>``, which exist only in
+  the instructor's notebook: they call :func:`check` with ``part="hidden"`` on inputs drawn from
+  :func:`hidden_rng`, a generator the grader seeds per student.
 
-A check prints exactly one line, ``<id>: correct``, when the answer is right,
-and raises :class:`AssertionError` with a message that names the exercise
-otherwise. The printed line is the only output committed in a notebook, so
-nbval compares it.
+The self-check never sees the expected value.  The key holds a slow salted hash of the expected value
+rounded to the tolerance (with each entry's rounding cell centred on the expected entry), the expected
+shape and the binary exponent of each entry; :func:`check` rounds the student's answer the same way and
+compares hashes.  So the check can say "correct" or "not yet", and what is wrong with the shape, but it
+cannot print the expected value, and the cell shows no code computing it.  (What a key still gives
+away, a scalar's binary exponent, and what brute force on a scalar key costs, is in docs/grading.md.)
+
+When the grader runs a notebook it sets ``COURSE_LIB_GRADING=1`` in the kernel; :func:`check` then
+compares nothing and prints nothing: it hands the answer over as data (a display message of type
+:data:`HANDOVER_MIME` holding numbers, a yes/no or a sympy ``srepr`` string), and the grader compares
+it, outside the kernel, with the value the reference solution handed over in a trusted run.
 
 Examples
 --------
->>> check_close("ex00_1", 19.62, 19.62)
+>>> key = make_key("ex00_1", 19.62, rtol=1e-6, atol=1e-9)
+>>> check("ex00_1", 19.62 + 1e-8, key=key)
 ex00_1: correct
->>> check_close("ex00_1", [1.0, 2.0], [1.0, 2.5], hint="look at joint 2")
+>>> check("ex00_1", -19.62, key=key, hint="which way does gravity turn the arm?")
 Traceback (most recent call last):
     ...
-AssertionError: Exercise ex00_1: wrong value. 1 of 2 entries differ; the largest error is 0.5 at index (1,): your answer 2.0, expected 2.5 (rtol=1e-06, atol=1e-09). Hint: look at joint 2
->>> print(strip_solution('''# EXERCISE ex00_1: set `x` to two
-... # BEGIN SOLUTION
-... x = 2
-... # END SOLUTION'''))
-# EXERCISE ex00_1: set `x` to two
-# BEGIN SOLUTION
-raise NotImplementedError("Exercise ex00_1: write your solution here")
-# END SOLUTION
+AssertionError: Exercise ex00_1: not correct yet (the shape is right, the value is not). Hint: which way does gravity turn the arm?
+>>> parse_header("# EXERCISE ex03_2 [implement, 3 points]: write `rnea_3r(q, qd, qdd)`")
+Header(id='ex03_2', kind='implement', points=3.0, task='write `rnea_3r(q, qd, qdd)`')
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import json
+import math
+import os
 import re
+import struct
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = [
     "EXERCISE_ID_RE",
+    "HANDOVER_MIME",
+    "KINDS",
     "ExerciseCell",
+    "Header",
+    "check",
     "check_close",
     "check_true",
+    "encode_answer",
+    "hidden_rng",
+    "make_key",
     "parse_exercise",
+    "parse_header",
     "strip_solution",
+    "strip_answer",
 ]
 
 #: An exercise id: ``ex`` + the two-digit notebook number + ``_`` + a counter.
 EXERCISE_ID_RE = re.compile(r"ex(?P<notebook>\d{2})_(?P<number>\d+)")
-_HEADER_RE = re.compile(r"# EXERCISE (?P<id>\S+): (?P<task>\S.*)")
+#: The kinds of exercise (docs/exercises.md).
+KINDS = ("implement", "derive", "compute", "predict", "explain")
+#: MIME type of the display message in which a grading kernel hands an answer over.
+HANDOVER_MIME = "application/vnd.course-lib.answer+json"
+#: Environment variable the grader sets to ``1`` in the kernels it runs.
+GRADING_ENV = "COURSE_LIB_GRADING"
+
+_HEADER_RE = re.compile(
+    r"#\s*EXERCISE (?P<id>\S+?)(?: \[(?P<kind>[a-z]+), (?P<points>\d+(?:\.\d+)?) points?\])?: (?P<task>\S.*)"
+)
+_MD_HEADER_RE = re.compile(r"<!--\s*(?P<header>EXERCISE .*?)\s*-->\s*")
 BEGIN_SOLUTION = "# BEGIN SOLUTION"
 END_SOLUTION = "# END SOLUTION"
+MD_BEGIN_SOLUTION = "<!-- BEGIN SOLUTION -->"
+MD_END_SOLUTION = "<!-- END SOLUTION -->"
+MD_ANSWER_STUB = "_Write your answer here._"
+
+_KEY_PREFIX = "ck1:"
+_KEY_ITERATIONS = 200_000
+_FRACTION_STEPS = 1000
+
+
+# ----------------------------------------------------------------------------------------------------
+# Header and cell format
+# ----------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Header:
+    """An exercise header: id, kind, points and the one-line task."""
+
+    id: str
+    kind: str
+    points: float
+    task: str
 
 
 def _validate_id(exercise_id: str) -> None:
@@ -63,6 +113,277 @@ def _validate_id(exercise_id: str) -> None:
         )
 
 
+def parse_header(line: str) -> Header:
+    """Parse ``# EXERCISE <id> [<kind>, <points> points]: <task>`` (or its markdown form).
+
+    The markdown form, for written answers, is the same text inside an HTML comment:
+    ``<!-- EXERCISE ex04_5 [explain, 2 points]: <task> -->``.  Raises ValueError naming what is wrong.
+    """
+    text = line.strip()
+    md = _MD_HEADER_RE.fullmatch(text)
+    if md:
+        text = "# " + md["header"]
+    m = _HEADER_RE.fullmatch(text.rstrip())
+    if m is None:
+        raise ValueError("the first line must be '# EXERCISE <id> [<kind>, <points> points]: <one-line task>'")
+    _validate_id(m["id"])
+    kind = m["kind"] or "compute"
+    if kind not in KINDS:
+        raise ValueError(f"exercise {m['id']}: unknown kind {kind!r}; one of {', '.join(KINDS)}")
+    points = float(m["points"]) if m["points"] else 1.0
+    if points <= 0:
+        raise ValueError(f"exercise {m['id']}: points must be positive, got {m['points']}")
+    if kind == "predict" and points > 1:
+        raise ValueError(f"exercise {m['id']}: a predict exercise is worth at most 1 point, got {points:g}")
+    return Header(id=m["id"], kind=kind, points=points, task=m["task"].strip())
+
+
+@dataclass(frozen=True)
+class ExerciseCell:
+    """The parsed parts of an exercise cell's source.
+
+    ``begin`` and ``end`` are the 0-based line numbers of the ``# BEGIN SOLUTION`` and
+    ``# END SOLUTION`` lines; ``kind`` and ``points`` come from the header's bracket.
+    """
+
+    id: str
+    task: str
+    begin: int
+    end: int
+    kind: str = "compute"
+    points: float = 1.0
+
+
+def parse_exercise(source: str, *, markdown: bool = False) -> ExerciseCell:
+    """Parse an exercise cell's source (a written answer's with ``markdown=True``); ValueError if malformed.
+
+    Examples
+    --------
+    >>> parse_exercise("# EXERCISE ex01_2: set `T` to the transform\\n# BEGIN SOLUTION\\nT = 1\\n# END SOLUTION")
+    ExerciseCell(id='ex01_2', task='set `T` to the transform', begin=1, end=3, kind='compute', points=1.0)
+    """
+    lines = source.splitlines()
+    if not lines:
+        raise ValueError("the cell is empty; its first line must be the exercise header")
+    header = parse_header(lines[0])
+    begin_mark, end_mark = (MD_BEGIN_SOLUTION, MD_END_SOLUTION) if markdown else (BEGIN_SOLUTION, END_SOLUTION)
+    if markdown and header.kind != "explain":
+        raise ValueError(f"exercise {header.id}: a written-answer cell must be of kind explain, not {header.kind}")
+    if not markdown and header.kind == "explain":
+        raise ValueError(f"exercise {header.id}: an explain exercise is a markdown cell tagged 'answer'")
+    begins = [i for i, line in enumerate(lines) if line.strip() == begin_mark]
+    ends = [i for i, line in enumerate(lines) if line.strip() == end_mark]
+    if len(begins) != 1 or len(ends) != 1 or not begins[0] < ends[0]:
+        raise ValueError(f"need exactly one '{begin_mark}' line followed by one '{end_mark}' line")
+    if begins[0] + 1 == ends[0]:
+        raise ValueError("the solution block is empty")
+    return ExerciseCell(id=header.id, task=header.task, begin=begins[0], end=ends[0],
+                        kind=header.kind, points=header.points)
+
+
+def strip_solution(source: str) -> str:
+    """Return the student version of an exercise cell's source.
+
+    The lines between ``# BEGIN SOLUTION`` and ``# END SOLUTION`` are replaced by one
+    ``raise NotImplementedError(...)`` line, indented like the ``# BEGIN SOLUTION`` line.
+
+    Examples
+    --------
+    >>> print(strip_solution('''# EXERCISE ex00_1: set `x` to two
+    ... # BEGIN SOLUTION
+    ... x = 2
+    ... # END SOLUTION'''))
+    # EXERCISE ex00_1: set `x` to two
+    # BEGIN SOLUTION
+    raise NotImplementedError("Exercise ex00_1: write your solution here")
+    # END SOLUTION
+    """
+    cell = parse_exercise(source)
+    lines = source.splitlines()
+    indent = lines[cell.begin][: len(lines[cell.begin]) - len(lines[cell.begin].lstrip())]
+    stub = f'{indent}raise NotImplementedError("Exercise {cell.id}: write your solution here")'
+    return "\n".join([*lines[: cell.begin + 1], stub, *lines[cell.end :]])
+
+
+def strip_answer(source: str) -> str:
+    """Return the student version of a written-answer (markdown) cell: the model answer becomes a prompt."""
+    cell = parse_exercise(source, markdown=True)
+    lines = source.splitlines()
+    return "\n".join([*lines[: cell.begin + 1], MD_ANSWER_STUB, *lines[cell.end :]])
+
+
+# ----------------------------------------------------------------------------------------------------
+# Answers as data
+# ----------------------------------------------------------------------------------------------------
+_MAX_ENTRIES = 1_000_000
+
+
+def _is_sympy(value) -> bool:
+    mod = type(value).__module__ or ""
+    return mod.startswith("sympy.")
+
+
+def encode_answer(value) -> dict:
+    """An answer as JSON-ready data: ``{"t": "none" | "bool" | "array" | "sympy" | "other", ...}``.
+
+    Numbers and arrays become ``{"t": "array", "shape": [...], "data": [...]}`` (float64; ``nan`` and
+    ``inf`` kept), yes/no answers (``bool`` or ``numpy.bool_``) ``{"t": "bool", "v": ...}``, sympy
+    expressions and matrices ``{"t": "sympy", "srepr": ...}``; anything else is described, never pickled.
+
+    Examples
+    --------
+    >>> encode_answer(np.True_)
+    {'t': 'bool', 'v': True}
+    >>> encode_answer([1, 2.5])
+    {'t': 'array', 'shape': [2], 'data': [1.0, 2.5]}
+    """
+    if value is None:
+        return {"t": "none"}
+    if isinstance(value, (bool, np.bool_)):
+        return {"t": "bool", "v": bool(value)}
+    if _is_sympy(value):
+        import sympy
+
+        if isinstance(value, sympy.MatrixBase):
+            value = sympy.ImmutableMatrix(value)
+        if isinstance(value, sympy.Basic):
+            if value.is_number and not value.free_symbols:
+                try:
+                    return encode_answer(float(value))
+                except (TypeError, ValueError):
+                    pass
+            return {"t": "sympy", "srepr": sympy.srepr(value)}
+    if callable(value) and not isinstance(value, np.ndarray):
+        return {"t": "other", "type": type(value).__name__, "why": "a function, not its result"}
+    if isinstance(value, (str, bytes)):
+        return {"t": "other", "type": type(value).__name__, "why": "text, not a number"}
+    try:
+        arr = np.asarray(value)
+    except Exception:  # noqa: BLE001 - any failure to read the value is reported as data
+        return {"t": "other", "type": type(value).__name__, "why": "cannot be read as an array"}
+    if arr.dtype == bool:
+        if arr.ndim == 0:
+            return {"t": "bool", "v": bool(arr)}
+        arr = arr.astype(float)
+    if arr.dtype.kind == "c":
+        return {"t": "other", "type": type(value).__name__, "why": "complex numbers; the answer is real"}
+    if arr.dtype.kind == "O" and any(_is_sympy(v) for v in arr.ravel()[:1000]):
+        import sympy
+
+        try:
+            return encode_answer(sympy.ImmutableMatrix(arr.tolist()))
+        except Exception:  # noqa: BLE001
+            return {"t": "other", "type": type(value).__name__, "why": "a list of sympy objects that is not a matrix"}
+    if arr.dtype.kind not in "biuf":
+        try:
+            arr = arr.astype(float)
+        except (TypeError, ValueError):
+            return {"t": "other", "type": type(value).__name__, "why": "cannot be read as numbers"}
+    if arr.size > _MAX_ENTRIES:
+        return {"t": "other", "type": type(value).__name__, "why": f"too large ({arr.size} entries)"}
+    arr = arr.astype(float)
+    return {"t": "array", "shape": list(arr.shape), "data": arr.ravel().tolist()}
+
+
+def _describe_shape(shape) -> str:
+    return f"shape {tuple(shape)}" if len(shape) else "a scalar (shape ())"
+
+
+# ----------------------------------------------------------------------------------------------------
+# Keys: a one-way fingerprint of the expected value
+# ----------------------------------------------------------------------------------------------------
+def _sympy_point_values(exercise_id: str, names) -> dict:
+    """Deterministic evaluation points in [0.5, 1.5] for the symbols of a symbolic answer, per exercise."""
+    out = {}
+    for name in sorted(names):
+        h = hashlib.sha256(f"course_lib-point:{exercise_id}:{name}".encode()).digest()
+        out[name] = 0.5 + int.from_bytes(h[:6], "big") / 2**48
+    return out
+
+
+def _numeric_of(exercise_id: str, value):
+    """The numeric array a key fingerprints: numbers as they are, sympy evaluated at fixed points."""
+    if _is_sympy(value):
+        import sympy
+
+        expr = sympy.ImmutableMatrix(value) if isinstance(value, sympy.MatrixBase) else sympy.sympify(value)
+        pts = _sympy_point_values(exercise_id, {s.name for s in expr.free_symbols})
+        sub = {s: sympy.Float(pts[s.name], 30) for s in expr.free_symbols}
+        ev = expr.xreplace(sub).evalf(30)
+        try:
+            return np.array(ev.tolist() if isinstance(ev, sympy.MatrixBase) else ev, dtype=float), "sympy"
+        except (TypeError, ValueError):
+            return None, "sympy"
+    enc = encode_answer(value)
+    if enc["t"] == "bool":
+        return enc["v"], "bool"
+    if enc["t"] == "array":
+        return np.array(enc["data"], dtype=float).reshape(enc["shape"]), "array"
+    return None, enc["t"]
+
+
+def _cells(values: np.ndarray, steps: np.ndarray, fractions: np.ndarray) -> list:
+    out = []
+    for v, s, f in zip(values.ravel(), steps.ravel(), fractions.ravel()):
+        if s == 0.0:
+            out.append(repr(float(v) + 0.0))
+        else:
+            out.append(str(math.floor(float(v) / s - f)))
+    return out
+
+
+def _digest(exercise_id: str, kind: str, shape, cells) -> str:
+    payload = json.dumps([kind, list(shape), cells], separators=(",", ":")).encode()
+    return hashlib.pbkdf2_hmac("sha256", payload, f"course_lib-key:{exercise_id}".encode(), _KEY_ITERATIONS)[:16].hex()
+
+
+def _steps(exponents: np.ndarray, rtol: float, atol: float) -> np.ndarray:
+    """Rounding-cell widths: 2 (atol + rtol 2**e), e the binary exponent of the expected entry (so at most
+    the tolerance band, and revealing only the exponent); never narrower than float64 resolves there."""
+    scale = np.where(exponents > -1075, np.exp2(exponents.astype(float)), 0.0)
+    steps = 2.0 * (atol + rtol * scale)
+    return np.maximum(steps, np.where(steps > 0, 1e-13 * scale, 0.0))
+
+
+def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e-12) -> str:
+    """The key of an expected answer, for :func:`check`; made by the course's key update from a trusted run.
+
+    Examples
+    --------
+    >>> make_key("ex00_1", True).startswith("ck1:")
+    True
+    """
+    _validate_id(exercise_id)
+    values, kind = _numeric_of(exercise_id, expected)
+    if values is None:
+        raise TypeError(f"make_key({exercise_id!r}): the expected value is not a number, array, yes/no or sympy object")
+    meta = {"k": kind, "r": float(rtol), "a": float(atol)}
+    if kind == "bool":
+        meta["h"] = _digest(exercise_id, kind, [], [bool(values)])
+    else:
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"make_key({exercise_id!r}): the expected value is not finite")
+        expo = np.where(values != 0, np.floor(np.log2(np.abs(np.where(values != 0, values, 1.0)))), -2000)
+        steps = _steps(expo, rtol, atol)
+        frac = np.where(steps > 0, np.mod(values / np.where(steps > 0, steps, 1.0) - 0.5, 1.0), 0.0)
+        frac_q = np.round(frac * _FRACTION_STEPS) % _FRACTION_STEPS
+        meta.update(s=list(values.shape), e=[int(max(e, -32768)) for e in expo.ravel()],
+                    f=[int(q) for q in frac_q.ravel()])
+        meta["h"] = _digest(exercise_id, kind, values.shape, _cells(values, steps, frac_q / _FRACTION_STEPS))
+    packed = json.dumps(meta, separators=(",", ":")).encode()
+    return _KEY_PREFIX + base64.urlsafe_b64encode(packed).decode().rstrip("=")
+
+
+def _read_key(exercise_id: str, key: str) -> dict:
+    if not isinstance(key, str) or not key.startswith(_KEY_PREFIX):
+        raise ValueError(f"check({exercise_id!r}): malformed key (a notebook bug: rerun the key update)")
+    raw = key[len(_KEY_PREFIX):]
+    try:
+        return json.loads(base64.urlsafe_b64decode(raw + "=" * (-len(raw) % 4)))
+    except (ValueError, struct.error) as err:
+        raise ValueError(f"check({exercise_id!r}): malformed key: {err}") from None
+
+
 def _fail(exercise_id: str, what: str, hint: str) -> None:
     message = f"Exercise {exercise_id}: {what}"
     if hint:
@@ -70,6 +391,110 @@ def _fail(exercise_id: str, what: str, hint: str) -> None:
     raise AssertionError(message)
 
 
+def _self_check(exercise_id: str, answer, key: str, hint: str) -> None:
+    meta = _read_key(exercise_id, key)
+    if answer is None:
+        _fail(exercise_id, "no answer (got None). Did the exercise cell run and assign the variable?", hint)
+    kind = meta["k"]
+    values, got_kind = _numeric_of(exercise_id, answer)
+    if kind == "bool":
+        if got_kind != "bool":
+            _fail(exercise_id, f"the answer must be True or False, got {type(answer).__name__}.", hint)
+        if _digest(exercise_id, kind, [], [bool(values)]) != meta["h"]:
+            _fail(exercise_id, "not correct.", hint)
+        return
+    if values is None:
+        what = {"sympy": "a sympy expression that does not evaluate to real numbers",
+                "none": "None"}.get(got_kind, f"{type(answer).__name__}, which cannot be read as numbers")
+        _fail(exercise_id, f"the answer is {what}.", hint)
+    if kind == "sympy" and got_kind != "sympy":
+        _fail(exercise_id, "the answer must be a sympy expression (or matrix) in the model's symbols, "
+                           f"got {type(answer).__name__}.", hint)
+    shape = tuple(meta["s"])
+    if values.shape != shape:
+        _fail(exercise_id, f"wrong shape: expected {_describe_shape(shape)}, got {_describe_shape(values.shape)}.", hint)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = f" at index {index}" if values.ndim else ""
+        _fail(exercise_id, f"the answer is not finite (nan or inf){where}.", hint)
+    expo = np.array(meta["e"], dtype=float).reshape(shape)
+    frac = np.array(meta["f"], dtype=float).reshape(shape) / _FRACTION_STEPS
+    steps = _steps(expo, meta["r"], meta["a"])
+    if _digest(exercise_id, kind, shape, _cells(values, steps, frac)) != meta["h"]:
+        _fail(exercise_id, "not correct yet (the shape is right, the value is not).", hint)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The check students run, and the hand-over in a grading kernel
+# ----------------------------------------------------------------------------------------------------
+_HIDDEN_SEEDS: dict[str, int] = {}
+
+
+def _grading() -> bool:
+    return os.environ.get(GRADING_ENV) == "1"
+
+
+def _set_hidden_seed(exercise_id: str, seed: int) -> None:
+    """Set the seed of :func:`hidden_rng` for one exercise (the grader calls this before a hidden check)."""
+    _HIDDEN_SEEDS[exercise_id] = int(seed)
+
+
+def hidden_rng(exercise_id: str) -> np.random.Generator:
+    """The random generator of an exercise's hidden check: seeded by the grader per student (0 otherwise)."""
+    _validate_id(exercise_id)
+    return np.random.default_rng(_HIDDEN_SEEDS.get(exercise_id, 0))
+
+
+def check(exercise_id: str, answer, *, key: str | None = None, hint: str = "", rtol: float = 1e-9,
+          atol: float = 1e-12, part: str = "visible") -> None:
+    """Self-check an answer against its key; print ``<id>: correct`` or raise AssertionError.
+
+    Parameters
+    ----------
+    exercise_id : str
+        The exercise id, e.g. ``"ex00_1"``; it starts every message.
+    answer : number, array_like, bool, sympy expression or matrix, or None
+        The student's answer (pass ``globals().get("name")`` so that an unassigned name arrives as
+        ``None`` and is reported as a missing answer).
+    key : str
+        The key of the expected answer (:func:`make_key`), written into the check cell by the course's
+        key update; required for ``part="visible"``.
+    hint : str
+        Appended to every failure message: where to look (the equation, the section), never the code.
+    rtol, atol : float
+        Tolerances, as in :func:`numpy.isclose` (the grader compares with exactly these; the self-check
+        rounds to a grid at most as wide, so it may at the very edge say "not yet" where the grader passes).
+    part : str
+        ``"visible"`` (the check cell) or ``"hidden"`` (an instructor-only hidden check: no key, nothing
+        printed outside grading).
+
+    In a grading kernel (``COURSE_LIB_GRADING=1``) nothing is compared or printed: the answer is handed
+    over to the grader as data (:func:`encode_answer`).
+    """
+    _validate_id(exercise_id)
+    if part not in ("visible", "hidden"):
+        raise ValueError(f"check({exercise_id!r}): part must be 'visible' or 'hidden', got {part!r}")
+    if _grading():
+        from IPython.display import publish_display_data
+
+        payload = {"id": exercise_id, "part": part, "rtol": float(rtol), "atol": float(atol),
+                   "seed": _HIDDEN_SEEDS.get(exercise_id) if part == "hidden" else None, "hint": str(hint)[:500],
+                   "answer": encode_answer(answer)}
+        publish_display_data({HANDOVER_MIME: payload})
+        return
+    if part == "hidden":
+        encode_answer(answer)
+        return
+    if key is None:
+        raise ValueError(f"check({exercise_id!r}): no key (a notebook bug: run the course's key update)")
+    _self_check(exercise_id, answer, key, hint)
+    print(f"{exercise_id}: correct")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Direct comparisons (for library users and tests; the notebooks use check with a key)
+# ----------------------------------------------------------------------------------------------------
 def _num(x: float) -> str:
     text = f"{float(x):.6g}"
     return text if any(c in text for c in ".ein") else text + ".0"
@@ -79,45 +504,13 @@ def _describe(value: np.ndarray) -> str:
     return f"shape {value.shape}" if value.ndim else "a scalar (shape ())"
 
 
-def check_close(
-    exercise_id: str,
-    answer,
-    expected,
-    *,
-    rtol: float = 1e-6,
-    atol: float = 1e-9,
-    hint: str = "",
-    reveal: bool = True,
-) -> None:
-    """Check a numeric answer against the library's value; print ``<id>: correct``.
+def check_close(exercise_id: str, answer, expected, *, rtol: float = 1e-6, atol: float = 1e-9, hint: str = "",
+                reveal: bool = False) -> None:
+    """Compare a numeric answer with a known value; print ``<id>: correct`` or raise AssertionError.
 
-    Parameters
-    ----------
-    exercise_id : str
-        The exercise id, e.g. ``"ex00_1"``; it starts every message.
-    answer : float or array_like or None
-        The student's answer. ``None`` means "missing" (pass
-        ``globals().get("name")`` so that an unassigned variable is reported
-        here instead of as a ``NameError``).
-    expected : float or array_like
-        The reference value, computed by ``course_lib`` (never a copy of the
-        solution).
-    rtol, atol : float
-        Tolerances, as in :func:`numpy.isclose`:
-        ``|answer - expected| <= atol + rtol * |expected|`` element-wise.
-    hint : str
-        Appended to every failure message.
-    reveal : bool
-        If False, failure messages give the size and place of the error but
-        not the expected value.
-
-    Raises
-    ------
-    AssertionError
-        If the answer is missing, not numeric, of the wrong shape, not finite,
-        or not close to ``expected``. The message names the exercise id.
-    TypeError
-        If ``expected`` itself is not numeric (a bug in the notebook).
+    ``|answer - expected| <= atol + rtol * |expected|`` element-wise.  With ``reveal=False`` (the
+    default) a failure gives the number and place of the wrong entries but neither the expected value
+    nor the size of the error; ``reveal=True`` adds both (for worked examples, not for exercises).
 
     Examples
     --------
@@ -131,10 +524,10 @@ def check_close(
     Traceback (most recent call last):
         ...
     AssertionError: Exercise ex00_2: wrong shape: expected shape (2, 2), got shape (3,).
-    >>> check_close("ex00_2", [[1.0, np.nan], [0.0, 1.0]], np.eye(2))
+    >>> check_close("ex00_1", [1.0, 2.0], [1.0, 2.5], hint="look at joint 2")
     Traceback (most recent call last):
         ...
-    AssertionError: Exercise ex00_2: the answer is not finite (nan or inf) at index (0, 1).
+    AssertionError: Exercise ex00_1: wrong value. 1 of 2 entries differ, the first at index (1,) (rtol=1e-06, atol=1e-09). Hint: look at joint 2
     """
     _validate_id(exercise_id)
     try:
@@ -142,23 +535,15 @@ def check_close(
     except (TypeError, ValueError) as err:
         raise TypeError(f"check_close({exercise_id!r}): expected value is not numeric: {err}") from None
     if answer is None:
-        _fail(
-            exercise_id,
-            "no answer (got None). Did the exercise cell run and assign the variable? "
-            f"Expected {_describe(ref)}.",
-            hint,
-        )
+        _fail(exercise_id, "no answer (got None). Did the exercise cell run and assign the variable? "
+                           f"Expected {_describe(ref)}.", hint)
     if isinstance(answer, (bool, np.bool_, str, bytes)):
         _fail(exercise_id, f"the answer must be numeric, got {type(answer).__name__} {answer!r}.", hint)
     try:
         got = np.asarray(answer, dtype=float)
     except (TypeError, ValueError):
-        _fail(
-            exercise_id,
-            f"the answer of type {type(answer).__name__} cannot be read as numbers "
-            f"(a symbolic expression? a complex number?). Expected {_describe(ref)}.",
-            hint,
-        )
+        _fail(exercise_id, f"the answer of type {type(answer).__name__} cannot be read as numbers "
+                           f"(a symbolic expression? a complex number?). Expected {_describe(ref)}.", hint)
     if got.shape != ref.shape:
         _fail(exercise_id, f"wrong shape: expected {_describe(ref)}, got {_describe(got)}.", hint)
     bad = ~np.isfinite(got)
@@ -167,38 +552,25 @@ def check_close(
         _fail(exercise_id, f"the answer is not finite (nan or inf) at index {index}.", hint)
     close = np.isclose(got, ref, rtol=rtol, atol=atol)
     if not close.all():
-        error = np.abs(got - ref)
-        worst = np.unravel_index(int(np.argmax(error)), error.shape) if error.ndim else ()
-        worst = tuple(int(i) for i in worst)
-        where = f" at index {worst}" if ref.ndim else ""
-        value = f": your answer {_num(got[worst])}"
+        first = tuple(int(i) for i in np.argwhere(~close)[0]) if ref.ndim else ()
+        where = f", the first at index {first}" if ref.ndim else ""
+        detail = ""
         if reveal:
-            value += f", expected {_num(ref[worst])}"
-        _fail(
-            exercise_id,
-            f"wrong value. {int((~close).sum())} of {close.size} entries differ; "
-            f"the largest error is {error[worst]:.3g}{where}{value} (rtol={rtol:g}, atol={atol:g}).",
-            hint,
-        )
+            error = np.abs(got - ref)
+            worst = np.unravel_index(int(np.argmax(error)), error.shape) if error.ndim else ()
+            worst = tuple(int(i) for i in worst)
+            detail = (f"; the largest error is {error[worst]:.3g}"
+                      f"{f' at index {worst}' if ref.ndim else ''}: your answer {_num(got[worst])}, "
+                      f"expected {_num(ref[worst])}")
+        _fail(exercise_id, f"wrong value. {int((~close).sum())} of {close.size} entries differ{where}{detail} "
+                           f"(rtol={rtol:g}, atol={atol:g}).", hint)
     print(f"{exercise_id}: correct")
 
 
 def check_true(exercise_id: str, condition, *, hint: str = "") -> None:
     """Check a yes/no condition about an answer; print ``<id>: correct``.
 
-    Parameters
-    ----------
-    exercise_id : str
-        The exercise id, e.g. ``"ex00_1"``.
-    condition : bool or array_like of bool or None
-        True (or an array that is all True) passes. ``None`` means "missing".
-    hint : str
-        Appended to the failure message; say what the condition tests.
-
-    Raises
-    ------
-    AssertionError
-        If the condition is missing, empty or not all true.
+    ``numpy.bool_`` counts as a yes/no value like ``bool``.
 
     Examples
     --------
@@ -221,53 +593,3 @@ def check_true(exercise_id: str, condition, *, hint: str = "") -> None:
         detail = "" if values.ndim == 0 else f" ({int((~values).sum())} of {values.size} entries are False)"
         _fail(exercise_id, f"the condition does not hold{detail}.", hint)
     print(f"{exercise_id}: correct")
-
-
-@dataclass(frozen=True)
-class ExerciseCell:
-    """The parsed parts of an exercise cell's source.
-
-    ``begin`` and ``end`` are the 0-based line numbers of the
-    ``# BEGIN SOLUTION`` and ``# END SOLUTION`` lines.
-    """
-
-    id: str
-    task: str
-    begin: int
-    end: int
-
-
-def parse_exercise(source: str) -> ExerciseCell:
-    """Parse an exercise cell's source; raise ValueError if it breaks the format.
-
-    Examples
-    --------
-    >>> parse_exercise("# EXERCISE ex01_2: set `T` to the transform\\n# BEGIN SOLUTION\\nT = 1\\n# END SOLUTION")
-    ExerciseCell(id='ex01_2', task='set `T` to the transform', begin=1, end=3)
-    """
-    lines = source.splitlines()
-    header = _HEADER_RE.fullmatch(lines[0].rstrip()) if lines else None
-    if header is None:
-        raise ValueError("the first line must be '# EXERCISE <id>: <one-line task>'")
-    _validate_id(header["id"])
-    begins = [i for i, line in enumerate(lines) if line.strip() == BEGIN_SOLUTION]
-    ends = [i for i, line in enumerate(lines) if line.strip() == END_SOLUTION]
-    if len(begins) != 1 or len(ends) != 1 or not begins[0] < ends[0]:
-        raise ValueError(f"need exactly one '{BEGIN_SOLUTION}' line followed by one '{END_SOLUTION}' line")
-    if begins[0] + 1 == ends[0]:
-        raise ValueError("the solution block is empty")
-    return ExerciseCell(id=header["id"], task=header["task"].strip(), begin=begins[0], end=ends[0])
-
-
-def strip_solution(source: str) -> str:
-    """Return the student version of an exercise cell's source.
-
-    The lines between ``# BEGIN SOLUTION`` and ``# END SOLUTION`` are replaced
-    by one ``raise NotImplementedError(...)`` line, indented like the
-    ``# BEGIN SOLUTION`` line.
-    """
-    cell = parse_exercise(source)
-    lines = source.splitlines()
-    indent = lines[cell.begin][: len(lines[cell.begin]) - len(lines[cell.begin].lstrip())]
-    stub = f'{indent}raise NotImplementedError("Exercise {cell.id}: write your solution here")'
-    return "\n".join([*lines[: cell.begin + 1], stub, *lines[cell.end :]])

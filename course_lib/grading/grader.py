@@ -1,0 +1,506 @@
+"""Grade one student's notebooks against the instructor's reference.
+
+For every reference notebook the grader
+
+1. rebuilds the submission from the reference (:mod:`.notebook`): the reference's given cells, check
+   cells and hidden checks, with the student's exercise cells in their places;
+2. runs it in a sandboxed kernel (:mod:`.sandbox`, :mod:`.runner`), where each check hands its answer
+   over as data;
+3. compares, in this process, each hand-over with the one the reference solution gave in a trusted
+   run of the same rebuilt notebook (:func:`expected_answers`, once per grading session and cached on
+   disk), hidden checks on inputs drawn from a seed made of the student id, the exercise id and the
+   instructor's secret.
+
+No verdict depends on anything the student's kernel prints: it only ever hands over answers.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import answers as _answers
+from .notebook import NotebookError, Reference, read_reference, read_submission
+from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
+
+__all__ = ["GradingSetupError", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
+           "hidden_seed", "load_references", "DEFAULT_SECRET"]
+
+DEFAULT_SECRET = "course_lib-default-secret"
+SECRET_ENV = "COURSE_LIB_GRADING_SECRET"
+
+
+class GradingSetupError(RuntimeError):
+    """The grader itself cannot run (bad reference, no notebooks, no sandbox): exit status 2."""
+
+
+@dataclass
+class ExerciseResult:
+    notebook: str
+    id: str
+    kind: str
+    max_points: float
+    result: str                     # "pass" | "FAIL" | "manual"
+    reason: str = ""
+    hint: str = ""
+    seed: int | None = None
+    text: str = ""                  # a written answer's text (kind explain)
+
+    @property
+    def points(self) -> float:
+        return self.max_points if self.result == "pass" else 0.0
+
+
+@dataclass
+class NotebookResult:
+    name: str
+    exercises: list = field(default_factory=list)
+    error: str | None = None
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+
+
+@dataclass
+class StudentReport:
+    student: str
+    notebooks: list = field(default_factory=list)
+    ignored: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def exercises(self) -> list:
+        return [e for nb in self.notebooks for e in nb.exercises]
+
+    @property
+    def passed(self) -> bool:
+        """Every autograded exercise passed (written answers do not count here)."""
+        auto = [e for e in self.exercises if e.result != "manual"]
+        return bool(auto) and all(e.result == "pass" for e in auto) and \
+            not any(nb.error for nb in self.notebooks)
+
+    @property
+    def points(self) -> float:
+        return sum(e.points for e in self.exercises)
+
+    @property
+    def max_points(self) -> float:
+        return sum(e.max_points for e in self.exercises)
+
+    def table(self) -> str:
+        rows = [("notebook", "exercise", "points", "result", "reason")]
+        for nb in self.notebooks:
+            if nb.error:
+                rows.append((nb.name, "-", "", "FAIL", nb.error))
+            for e in nb.exercises:
+                pts = f"{e.max_points:g}" if e.result == "manual" else f"{e.points:g}/{e.max_points:g}"
+                reason = e.reason
+                if e.result == "manual":
+                    reason = reason or f"graded by hand (max {e.max_points:g})"
+                rows.append((nb.name, e.id, pts, e.result, reason))
+        for name in self.ignored:
+            rows.append((name, "-", "", "ignored", "not a notebook of the course"))
+        w = [max(len(r[i]) for r in rows) for i in range(4)]
+        lines = [f"{a:<{w[0]}} | {b:<{w[1]}} | {c:<{w[2]}} | {d:<{w[3]}} | {e}".rstrip() for a, b, c, d, e in rows]
+        lines.insert(1, "-" * max(len(x) for x in lines))
+        auto = [e for e in self.exercises if e.result != "manual"]
+        manual = [e for e in self.exercises if e.result == "manual"]
+        auto_pts = sum(e.points for e in auto)
+        auto_max = sum(e.max_points for e in auto)
+        lines.append(f"{sum(e.result == 'pass' for e in auto)} of {len(auto)} autograded exercises passed, "
+                     f"{auto_pts:g} of {auto_max:g} points"
+                     + (f"; {len(manual)} written answers ({sum(e.max_points for e in manual):g} points) "
+                        "to grade by hand" if manual else ""))
+        for w_ in self.warnings:
+            lines.append(f"WARNING: {w_}")
+        return "\n".join(lines)
+
+    def feedback(self) -> str:
+        """The student's feedback file (markdown)."""
+        out = [f"# Feedback for {self.student}", ""]
+        out.append(f"Autograded points: {sum(e.points for e in self.exercises if e.result != 'manual'):g} of "
+                   f"{sum(e.max_points for e in self.exercises if e.result != 'manual'):g}.")
+        out.append("")
+        for w_ in self.warnings:
+            out += [f"> **Note:** {w_}", ""]
+        for nb in self.notebooks:
+            out.append(f"## {nb.name}")
+            out.append("")
+            if nb.error:
+                out += [f"**Could not be graded:** {nb.error}", ""]
+            for e in nb.exercises:
+                if e.result == "manual":
+                    out.append(f"### {e.id} ({e.kind}, {e.max_points:g} points): graded by hand")
+                    out.append("")
+                    out += ["Your answer:", ""] + [f"> {line}" if line else ">" for line in (e.text or "(empty)").splitlines()]
+                    out.append("")
+                    continue
+                out.append(f"### {e.id} ({e.kind}): {e.points:g} of {e.max_points:g} points, {e.result}")
+                out.append("")
+                if e.reason:
+                    out.append(f"- Reason: {e.reason}")
+                if e.result != "pass" and e.hint:
+                    out.append(f"- Hint: {e.hint}")
+                if e.seed is not None:
+                    out.append(f"- Hidden-check seed: {e.seed}")
+                out.append("")
+            for note in nb.notes:
+                out.append(f"- {note}")
+            if nb.notes:
+                out.append("")
+        if self.ignored:
+            out += ["## Ignored files", ""] + [f"- {n}: not a notebook of the course" for n in self.ignored] + [""]
+        return "\n".join(out)
+
+    def to_json(self) -> dict:
+        return {"student": self.student, "warnings": self.warnings, "ignored": self.ignored,
+                "notebooks": [{"name": nb.name, "error": nb.error, "notes": nb.notes, "seconds": nb.seconds,
+                               "exercises": [vars(e) for e in nb.exercises]} for nb in self.notebooks]}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "StudentReport":
+        rep = cls(student=data["student"], warnings=data.get("warnings", []), ignored=data.get("ignored", []))
+        for nb in data["notebooks"]:
+            rep.notebooks.append(NotebookResult(name=nb["name"], error=nb["error"], notes=nb["notes"],
+                                                seconds=nb.get("seconds", 0.0),
+                                                exercises=[ExerciseResult(**e) for e in nb["exercises"]]))
+        return rep
+
+
+def hidden_seed(secret: str, student: str, exercise_id: str) -> int:
+    """The seed of an exercise's hidden inputs for one student: the same at every regrade."""
+    h = hashlib.sha256(f"{secret}\x00{student}\x00{exercise_id}".encode()).digest()
+    return int.from_bytes(h[:8], "big") % (2**63)
+
+
+def load_references(reference_dir, only=None) -> list[Reference]:
+    ref_dir = Path(reference_dir)
+    if not ref_dir.is_dir():
+        raise GradingSetupError(f"reference folder {str(ref_dir)!r} does not exist")
+    paths = sorted(ref_dir.glob("*.ipynb"))
+    if only:
+        wanted = {n if n.endswith(".ipynb") else n + ".ipynb" for n in only}
+        unknown = wanted - {p.name for p in paths}
+        if unknown:
+            raise GradingSetupError(f"--only names notebooks the reference lacks: {', '.join(sorted(unknown))}")
+        paths = [p for p in paths if p.name in wanted]
+    if not paths:
+        raise GradingSetupError(f"no reference notebooks (*.ipynb) in {str(ref_dir)!r}")
+    refs = []
+    for p in paths:
+        try:
+            refs.append(read_reference(p))
+        except NotebookError as exc:
+            raise GradingSetupError(f"reference {p.name}: {exc}") from None
+    if not any(r.exercises for r in refs):
+        raise GradingSetupError(f"the reference notebooks in {str(ref_dir)!r} hold no exercises")
+    return refs
+
+
+def _course_fingerprint() -> str:
+    """A hash of course_lib's code and data: a cached reference run is valid while it is unchanged."""
+    import course_lib
+
+    h = hashlib.sha256()
+    pkg = Path(course_lib.__file__).resolve().parent
+    roots = [pkg, pkg.parent / "data"]
+    for root in roots:
+        if not root.is_dir():
+            continue
+        for p in sorted(root.rglob("*")):
+            if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".nbi", ".nbc"):
+                h.update(str(p.relative_to(root)).encode())
+                h.update(p.read_bytes())
+    return h.hexdigest()[:24]
+
+
+def _default_cache_dir() -> Path:
+    base = os.environ.get("COURSE_LIB_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "course_lib")
+    return Path(base) / "grading"
+
+
+def kernel_readonly_paths() -> tuple:
+    """What a sandboxed kernel may read besides the Python installation: course_lib and its data."""
+    import course_lib
+
+    pkg = Path(course_lib.__file__).resolve().parent
+    paths = [pkg]
+    data = pkg.parent / "data"
+    if data.is_dir():
+        paths.append(data)
+    return tuple(str(p) for p in paths)
+
+
+def warm_numba_cache(cache_dir: Path) -> str | None:
+    """Compile the numba kernels once into ``cache_dir`` (read-only for the students' kernels)."""
+    import subprocess
+    import sys
+
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    stamp = cache_dir / f"warm-{_course_fingerprint()}"
+    if stamp.exists():
+        return None
+    code = ("import numpy as np\n"
+            "from course_lib import load_robot, dynamics\n"
+            "for name in ('puma600', 'irb140', 'planar_2r'):\n"
+            "    r = load_robot(name); n = r.n; q = np.full(n, 0.1); Q = np.full((3, n), 0.1)\n"
+            "    for x, y in ((q, q), (Q, Q)):\n"
+            "        dynamics.inverse_dynamics(r, x, y, y, impl='numba')\n"
+            "        dynamics.mass_matrix(r, x, impl='numba')\n"
+            "        dynamics.forward_dynamics(r, x, y, y, impl='numba')\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        return "could not warm the numba cache: " + (r.stderr.strip().splitlines() or ["?"])[-1][:200]
+    stamp.write_text("ok\n")
+    return None
+
+
+class Grader:
+    """A grading session: the references, their trusted runs (cached), and how kernels are started."""
+
+    def __init__(self, reference_dir, *, only=None, secret: str | None = None, sandbox: bool = True,
+                 cell_timeout: float = 120.0, notebook_timeout: float = 600.0, memory_limit: int = 4 * 2**30,
+                 cache_dir=None, jobs: int | None = None, session_factory=None):
+        self.references = load_references(reference_dir, only)
+        self.warnings: list = []
+        if secret is None:
+            secret = os.environ.get(SECRET_ENV)
+        if not secret:
+            secret = DEFAULT_SECRET
+            if any(e.hidden for r in self.references for e in r.exercises.values()):
+                self.warnings.append("hidden inputs use the default secret: set --secret or "
+                                     f"{SECRET_ENV} so that students cannot predict them")
+        self.secret = secret
+        self.session_factory = session_factory
+        if sandbox and session_factory is None:
+            from .sandbox import sandbox_status
+
+            ok, why = sandbox_status()
+            if not ok:
+                raise GradingSetupError(f"the sandbox is not usable: {why}. Install bubblewrap, or pass "
+                                        "--no-sandbox to grade without it (student code then runs unconfined)")
+        elif not sandbox:
+            self.warnings.append("graded WITHOUT the sandbox (--no-sandbox): student code ran with the "
+                                 "grader's permissions")
+        self.cache_dir = Path(cache_dir) if cache_dir else _default_cache_dir()
+        numba_dir = self.cache_dir / "numba"
+        if session_factory is None:
+            problem = warm_numba_cache(numba_dir)
+            if problem:
+                self.warnings.append(problem)
+        self.config = SessionConfig(sandbox=sandbox, memory_limit=memory_limit,
+                                    readonly_paths=kernel_readonly_paths(),
+                                    numba_cache_dir=str(numba_dir) if numba_dir.is_dir() else None,
+                                    cell_timeout=cell_timeout, notebook_timeout=notebook_timeout)
+        self.jobs = max(1, jobs or os.cpu_count() or 1)
+        self._expected: dict = {}
+        self._fingerprint = _course_fingerprint()
+
+    # ---- trusted runs -----------------------------------------------------------------------------
+    def _seeds(self, ref: Reference, students) -> dict:
+        return {e.id: sorted({hidden_seed(self.secret, s, e.id) for s in students})
+                for e in ref.exercises.values() if e.hidden}
+
+    def _cache_path(self, ref: Reference) -> Path:
+        h = hashlib.sha256(ref.path.read_bytes()).hexdigest()[:24]
+        return self.cache_dir / "expected" / f"{ref.path.stem}-{h}-{self._fingerprint}.json"
+
+    def prepare(self, students) -> None:
+        """Run every reference notebook once (trusted) for the hidden seeds of these students; cached."""
+        todo = []
+        for ref in self.references:
+            need = self._seeds(ref, students)
+            cached = self._load_cache(ref)
+            missing = {i: [s for s in seeds if str(s) not in cached.get("hidden", {}).get(i, {})]
+                       for i, seeds in need.items()}
+            missing = {i: s for i, s in missing.items() if s}
+            if cached.get("visible") is not None and not missing:
+                self._expected[ref.name] = cached
+                continue
+            todo.append((ref, missing if cached.get("visible") is not None else need, cached))
+        if not todo:
+            return
+        with ThreadPoolExecutor(max_workers=min(self.jobs, len(todo))) as pool:
+            results = list(pool.map(lambda t: (t, self._trusted_run(t[0], t[1])), todo))
+        for (ref, _need, cached), expected in results:
+            merged = {"visible": expected["visible"], "hidden": dict(cached.get("hidden", {}))}
+            for i, by_seed in expected["hidden"].items():
+                merged["hidden"].setdefault(i, {}).update(by_seed)
+            self._expected[ref.name] = merged
+            path = self._cache_path(ref)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(merged))
+            tmp.replace(path)
+
+    def _load_cache(self, ref: Reference) -> dict:
+        path = self._cache_path(ref)
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def _trusted_run(self, ref: Reference, seeds: dict) -> dict:
+        solutions = {c.exercise: c.source for c in ref.cells if c.role == "exercise"}
+        config = SessionConfig(**{**vars(self.config), "sandbox": False,
+                                  "notebook_timeout": max(self.config.notebook_timeout, 1800.0),
+                                  "cell_timeout": max(self.config.cell_timeout, 600.0)})
+        with tempfile.TemporaryDirectory(prefix="course-ref-") as tmp:
+            wd = fresh_workdir(tmp)
+            run = run_notebook(ref, solutions, wd, config, seeds=seeds, session_factory=self.session_factory)
+        problems = []
+        if run.error:
+            problems.append(run.error)
+        problems += [f"{i}: {why}" for i, why in {**run.cell_errors, **run.faults}.items()]
+        problems += run.given_errors
+        expected = {"visible": {}, "hidden": {}}
+        for ex in ref.exercises.values():
+            if ex.manual:
+                continue
+            got = run.handovers.get((ex.id, "visible", None), [])
+            if len(got) != ex.checks:
+                problems.append(f"{ex.id}: the reference's check cells handed over {len(got)} answers, "
+                                f"expected {ex.checks}")
+            expected["visible"][ex.id] = got
+            for seed in seeds.get(ex.id, []):
+                h = run.handovers.get((ex.id, "hidden", seed), [])
+                if len(h) != ex.hidden:
+                    problems.append(f"{ex.id}: the reference's hidden checks handed over {len(h)} answers "
+                                    f"for seed {seed}, expected {ex.hidden}")
+                expected["hidden"].setdefault(ex.id, {})[str(seed)] = h
+        if problems:
+            raise GradingSetupError(f"the trusted run of the reference {ref.name} failed: " + "; ".join(problems[:5]))
+        return expected
+
+    # ---- grading ----------------------------------------------------------------------------------
+    def grade_notebook(self, ref: Reference, student_dir: Path, student: str) -> NotebookResult:
+        res = NotebookResult(name=ref.name)
+        t0 = time.monotonic()
+        hints = {}
+        sub_path = student_dir / ref.name
+
+        def fail_all(reason):
+            for ex in ref.exercises.values():
+                res.exercises.append(ExerciseResult(ref.name, ex.id, ex.kind, ex.points,
+                                                    "manual" if ex.manual else "FAIL", reason if not ex.manual else ""))
+
+        if not sub_path.is_file():
+            res.error = "notebook missing"
+            fail_all("notebook missing")
+            return res
+        try:
+            sub = read_submission(sub_path, ref)
+        except NotebookError as exc:
+            res.error = str(exc)
+            fail_all("the notebook could not be read")
+            return res
+        answers, problems = {}, {}
+        for ex in ref.exercises.values():
+            cells = sub.answers.get(ex.id, [])
+            if len(cells) == 1:
+                answers[ex.id] = cells[0]
+            elif not cells:
+                problems[ex.id] = "exercise cell missing (no cell starts with its '# EXERCISE' header)"
+            else:
+                problems[ex.id] = f"the exercise cell appears {len(cells)} times; keep exactly one"
+        if sub.unused:
+            res.notes.append(f"{len(sub.unused)} cell(s) of yours are not exercise cells and were not used "
+                             f"(added cells, or edits to given cells): cells {', '.join(str(k + 1) for k in sub.unused[:20])}")
+        if sub.unknown_ids:
+            res.notes.append(f"unknown exercise ids in your notebook (ignored): {', '.join(sorted(set(sub.unknown_ids)))}")
+        seeds = {e.id: [hidden_seed(self.secret, student, e.id)] for e in ref.exercises.values() if e.hidden}
+        auto_answers = {i: s for i, s in answers.items() if not ref.exercises[i].manual}
+        with tempfile.TemporaryDirectory(prefix="course-grade-") as tmp:
+            wd = fresh_workdir(tmp, student_dir)
+            run = run_notebook(ref, auto_answers, wd, self.config, seeds=seeds,
+                               session_factory=self.session_factory)
+        res.error = run.error
+        res.notes += run.given_errors[:5]
+        if run.restarts:
+            res.notes.append(f"the kernel was restarted {run.restarts} time(s) after a fault")
+        expected = self._expected[ref.name]
+        for ex in ref.exercises.values():
+            hint = _hint_of(expected["visible"].get(ex.id))
+            if ex.manual:
+                text = _answer_text(answers.get(ex.id, ""))
+                res.exercises.append(ExerciseResult(ref.name, ex.id, ex.kind, ex.points, "manual",
+                                                    problems.get(ex.id, ""), text=text))
+                continue
+            seed = seeds.get(ex.id, [None])[0]
+            ok, reason = self._verdict(ex, run, problems, expected, seed)
+            res.exercises.append(ExerciseResult(ref.name, ex.id, ex.kind, ex.points, "pass" if ok else "FAIL",
+                                                reason, hint=hint, seed=seed))
+        res.seconds = time.monotonic() - t0
+        return res
+
+    def _verdict(self, ex, run: NotebookRun, problems, expected, seed) -> tuple[bool, str]:
+        if ex.id in problems:
+            return False, problems[ex.id]
+        if ex.id in run.faults:
+            return False, run.faults[ex.id]
+        if ex.id in run.cell_errors:
+            return False, run.cell_errors[ex.id]
+        if run.error:
+            return False, "not graded: " + run.error
+        parts = [("visible", None, expected["visible"].get(ex.id, []))]
+        if ex.hidden:
+            parts.append(("hidden", seed, expected["hidden"].get(ex.id, {}).get(str(seed), [])))
+        for part, s, refs in parts:
+            got = run.handovers.get((ex.id, part, s), [])
+            if len(got) != len(refs):
+                if not got:
+                    return False, (f"the {'check' if part == 'visible' else 'hidden check'} handed over no answer "
+                                   "(was `check` redefined or shadowed?)")
+                return False, f"the check handed over {len(got)} answers where {len(refs)} were expected"
+            for k, (r, g) in enumerate(zip(refs, got)):
+                try:
+                    rk, rv = _answers.decode(r["answer"])
+                except _answers.AnswerError as exc:
+                    raise GradingSetupError(f"{ex.id}: the reference's answer is unreadable: {exc}") from None
+                try:
+                    gk, gv = _answers.decode(g.get("answer") if isinstance(g, dict) else None)
+                except _answers.AnswerError as exc:
+                    return False, f"your answer could not be read: {exc}"
+                ok, why = _answers.compare(ex.id, rk, rv, gk, gv, rtol=float(r["rtol"]), atol=float(r["atol"]),
+                                           secret=f"{self.secret}:{seed}")
+                if not ok:
+                    if part == "hidden":
+                        return False, f"on the hidden inputs: {why}"
+                    return False, why
+        return True, ""
+
+    def grade(self, student_dir, student: str | None = None, *, prepared: bool = False) -> StudentReport:
+        student_dir = Path(student_dir)
+        student = student or student_dir.name
+        if not student_dir.is_dir():
+            raise GradingSetupError(f"submission folder {str(student_dir)!r} does not exist")
+        names = {r.name for r in self.references}
+        found = sorted(p.name for p in student_dir.glob("*.ipynb"))
+        if not prepared:
+            self.prepare([student])
+        report = StudentReport(student=student, warnings=list(self.warnings),
+                               ignored=[n for n in found if n not in names])
+        with ThreadPoolExecutor(max_workers=min(self.jobs, len(self.references))) as pool:
+            report.notebooks = list(pool.map(lambda r: self.grade_notebook(r, student_dir, student),
+                                             self.references))
+        return report
+
+
+def _hint_of(handovers) -> str:
+    """The hint of an exercise's check, from the reference's (trusted) hand-over."""
+    for h in handovers or []:
+        if isinstance(h, dict) and isinstance(h.get("hint"), str):
+            return h["hint"]
+    return ""
+
+
+def _answer_text(source: str) -> str:
+    lines = source.splitlines()
+    body = [ln for ln in lines[1:] if ln.strip() not in ("<!-- BEGIN SOLUTION -->", "<!-- END SOLUTION -->")]
+    return "\n".join(body).strip()

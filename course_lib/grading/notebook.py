@@ -1,0 +1,273 @@
+"""Reading reference and submitted notebooks, rebuilding a submission from the reference, the student release.
+
+A reference (instructor) notebook's cells play one of these roles, by tag:
+
+=============  ======  ============================================================================
+role           tag     what the grader does with it
+=============  ======  ============================================================================
+exercise       exercise  code cell ``# EXERCISE <id> [...]``: replaced by the student's cell of that id
+answer         answer  markdown cell ``<!-- EXERCISE <id> [explain, ...] -->``: the student's text, graded by hand
+check          check   ``# CHECK <id>``: the reference's copy runs; its answer is handed over
+hidden         hidden  ``# HIDDEN <id>``: instructor only; runs on inputs seeded per student
+instructor     instructor  instructor only (a cross-check against the library): never run on a submission
+rubric         rubric  markdown, instructor only: the marking notes of the answer above it
+given          (none)  everything else: the reference's copy runs, whatever the student's file holds
+=============  ======  ============================================================================
+
+Only the exercise and answer cells of a submission are used (nbgrader's rule).
+"""
+from __future__ import annotations
+
+import copy
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..exercises import parse_exercise, parse_header, strip_answer, strip_solution
+
+__all__ = ["Exercise", "RefCell", "Reference", "Submission", "NotebookError", "read_reference",
+           "read_submission", "rebuild", "release_notebook", "ROLE_TAGS"]
+
+ROLE_TAGS = ("exercise", "answer", "check", "hidden", "instructor", "rubric")
+_CHECK_RE = re.compile(r"^# CHECK (\S+)\s*$", re.M)
+_HIDDEN_RE = re.compile(r"^# HIDDEN (\S+)\s*$", re.M)
+_CODE_HEADER_RE = re.compile(r"^\s*#\s*EXERCISE\s+(ex\d{2}_\d+)\b")
+_MD_HEADER_RE = re.compile(r"^\s*<!--\s*EXERCISE\s+(ex\d{2}_\d+)\b")
+
+
+class NotebookError(ValueError):
+    """A notebook that cannot be used: not JSON, not valid nbformat, or (a reference) breaking the format."""
+
+
+def _source(cell) -> str:
+    src = cell.get("source", "")
+    return "".join(src) if isinstance(src, list) else str(src)
+
+
+def _tags(cell) -> list:
+    tags = cell.get("metadata", {}).get("tags", [])
+    return list(tags) if isinstance(tags, list) else []
+
+
+@dataclass
+class Exercise:
+    """One exercise of a reference notebook."""
+
+    id: str
+    kind: str
+    points: float
+    task: str
+    notebook: str
+    stub: str                      # the student version of its cell (what a missing answer becomes)
+    checks: int = 0                # number of check cells
+    hidden: int = 0                # number of hidden-check cells
+    rubric: str = ""
+
+    @property
+    def manual(self) -> bool:
+        return self.kind == "explain"
+
+
+@dataclass
+class RefCell:
+    role: str
+    cell_type: str
+    source: str
+    exercise: str | None = None
+
+
+@dataclass
+class Reference:
+    """A parsed reference notebook."""
+
+    name: str
+    path: Path
+    nb: dict
+    cells: list[RefCell]
+    exercises: dict[str, Exercise]
+
+    @property
+    def max_points(self) -> float:
+        return sum(e.points for e in self.exercises.values())
+
+
+def _load_json(path: Path) -> dict:
+    try:
+        raw = path.read_bytes()
+        text = raw.decode("utf-8-sig")
+        nb = json.loads(text)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise NotebookError(f"not a valid notebook: {type(exc).__name__}: {str(exc)[:120]}") from None
+    return nb
+
+
+def _validate(nb, what: str) -> None:
+    import nbformat
+
+    if not isinstance(nb, dict):
+        raise NotebookError(f"not a valid notebook: the top level is {type(nb).__name__}, not an object")
+    if nb.get("nbformat") != 4:
+        raise NotebookError(f"not a valid notebook: nbformat {nb.get('nbformat')!r}, expected 4")
+    try:
+        nbformat.validate(nb, version=4)
+    except nbformat.ValidationError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise NotebookError(f"not a valid notebook ({what}): {first[:160]}") from None
+
+
+def read_reference(path) -> Reference:
+    """Parse an instructor notebook; NotebookError naming the notebook and cell if it breaks the format."""
+    path = Path(path)
+    nb = _load_json(path)
+    _validate(nb, "reference")
+    cells: list[RefCell] = []
+    exercises: dict[str, Exercise] = {}
+    for k, cell in enumerate(nb["cells"]):
+        tags = [t for t in _tags(cell) if t in ROLE_TAGS]
+        if len(tags) > 1:
+            raise NotebookError(f"{path.name} cell {k}: more than one role tag {tags}")
+        role = tags[0] if tags else "given"
+        src = _source(cell)
+        ctype = cell.get("cell_type")
+        ex_id = None
+        where = f"{path.name} cell {k}"
+        try:
+            if role == "exercise":
+                if ctype != "code":
+                    raise ValueError("an exercise cell is a code cell")
+                parsed = parse_exercise(src)
+                ex_id = parsed.id
+                stub = strip_solution(src)
+            elif role == "answer":
+                if ctype != "markdown":
+                    raise ValueError("a written-answer cell is a markdown cell")
+                parsed = parse_exercise(src, markdown=True)
+                ex_id = parsed.id
+                stub = strip_answer(src)
+            elif role in ("check", "hidden"):
+                m = (_CHECK_RE if role == "check" else _HIDDEN_RE).search(src)
+                if not m:
+                    raise ValueError(f"a {role} cell needs a '# {role.upper()} <id>' line")
+                ex_id = m.group(1)
+                if ex_id not in exercises:
+                    raise ValueError(f"{role} cell for {ex_id} before its exercise cell")
+                if role == "check":
+                    exercises[ex_id].checks += 1
+                else:
+                    exercises[ex_id].hidden += 1
+            elif role == "rubric":
+                answers = [c for c in cells if c.role == "answer"]
+                if not answers:
+                    raise ValueError("a rubric cell must follow a written-answer cell")
+                ex_id = answers[-1].exercise
+                exercises[ex_id].rubric = (exercises[ex_id].rubric + "\n\n" + src).strip()
+        except ValueError as exc:
+            raise NotebookError(f"{where}: {exc}") from None
+        if role in ("exercise", "answer"):
+            if ex_id in exercises:
+                raise NotebookError(f"{where}: duplicate exercise id {ex_id}")
+            exercises[ex_id] = Exercise(id=ex_id, kind=parsed.kind, points=parsed.points, task=parsed.task,
+                                        notebook=path.name, stub=stub)
+        cells.append(RefCell(role=role, cell_type=ctype, source=src, exercise=ex_id))
+    for ex in exercises.values():
+        if not ex.manual and ex.checks == 0:
+            raise NotebookError(f"{path.name}: exercise {ex.id} has no check cell")
+    return Reference(name=path.name, path=path, nb=nb, cells=cells, exercises=exercises)
+
+
+@dataclass
+class Submission:
+    """What a submitted notebook contributes: its exercise cells by id, and what was left out."""
+
+    name: str
+    answers: dict[str, list[str]] = field(default_factory=dict)   # id -> sources of cells with that header
+    unused: list[int] = field(default_factory=list)               # indexes of cells neither given nor answers
+    unknown_ids: list[str] = field(default_factory=list)          # exercise headers the reference lacks
+
+
+def read_submission(path, reference: Reference) -> Submission:
+    """Read a student's notebook; NotebookError (with the reason) if it is not valid nbformat."""
+    path = Path(path)
+    nb = _load_json(path)
+    _validate(nb, "submission")
+    sub = Submission(name=path.name)
+    known = {c.source for c in reference.cells}
+    for k, cell in enumerate(nb["cells"]):
+        src = _source(cell)
+        ctype = cell.get("cell_type")
+        first = src.lstrip("\n").split("\n", 1)[0] if src.strip() else ""
+        m = (_CODE_HEADER_RE if ctype == "code" else _MD_HEADER_RE if ctype == "markdown" else None)
+        m = m.match(first) if m is not None else None
+        if m:
+            ex_id = m.group(1)
+            ref = reference.exercises.get(ex_id)
+            if ref is None:
+                sub.unknown_ids.append(ex_id)
+                sub.unused.append(k)
+                continue
+            if (ctype == "markdown") != ref.manual:
+                sub.unused.append(k)
+                continue
+            sub.answers.setdefault(ex_id, []).append(src)
+        elif src not in known and src.strip():
+            sub.unused.append(k)
+    return sub
+
+
+@dataclass
+class RunCell:
+    """One code cell of a rebuilt notebook, as the grader executes it."""
+
+    role: str
+    source: str
+    exercise: str | None
+
+
+def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[RunCell]:
+    """The code cells to run: the reference's given, check and hidden cells, the answers in their places.
+
+    ``answers`` maps exercise id -> the source to use for its cell (the student's, or the reference
+    solution for a trusted run); an exercise in ``stubbed`` or missing from ``answers`` gets its stub.
+    Instructor-only and markdown cells are left out.
+    """
+    out = []
+    for cell in reference.cells:
+        if cell.cell_type != "code" or cell.role in ("instructor", "rubric", "answer"):
+            continue
+        if cell.role == "exercise":
+            ex = reference.exercises[cell.exercise]
+            src = ex.stub if cell.exercise in stubbed else answers.get(cell.exercise, ex.stub)
+            out.append(RunCell("exercise", src, cell.exercise))
+        else:
+            out.append(RunCell(cell.role, cell.source, cell.exercise))
+    return out
+
+
+def _lines(text: str) -> list[str]:
+    return text.splitlines(keepends=True)
+
+
+def release_notebook(reference: Reference) -> dict:
+    """The student version of a reference notebook (a new nbformat dict).
+
+    Solutions become stubs, written answers become a prompt, hidden checks, instructor cells and
+    rubrics are removed; everything else (the check cells with their keys and stored ``<id>: correct``
+    output) is kept as it is.
+    """
+    nb = copy.deepcopy(reference.nb)
+    kept = []
+    for cell, ref in zip(nb["cells"], reference.cells):
+        if ref.role in ("hidden", "instructor", "rubric"):
+            continue
+        if ref.role in ("exercise", "answer"):
+            cell["source"] = _lines(reference.exercises[ref.exercise].stub)
+            meta = cell.setdefault("metadata", {})
+            jup = meta.get("jupyter")
+            if isinstance(jup, dict):
+                jup.pop("source_hidden", None)
+                if not jup:
+                    meta.pop("jupyter")
+        kept.append(cell)
+    nb["cells"] = kept
+    return nb
