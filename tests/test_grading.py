@@ -1,107 +1,360 @@
-"""The grading loop: the student release fails exactly at the exercises, the instructor version passes,
-restoring the solutions gives back the instructor notebooks, and broken submissions are reported."""
+"""The grader against honest, blank, broken and cheating submissions (a small reference notebook).
+
+Every cheat of the grading issue is one test: each must be graded FAIL with the right reason while the
+honest exercises of the same notebook still pass.  The course's own notebooks are graded in
+``test_grading_course.py``.
+"""
+from __future__ import annotations
+
 import hashlib
 import json
+import os
 import shutil
+import zipfile
 from pathlib import Path
 
 import pytest
 
+import grading_toys as toys
 from course_lib import grading
-from course_lib.exercises import parse_exercise
+from course_lib.grading import Grader, GradingSetupError
+from course_lib.grading.sandbox import sandbox_status
 
-NB_DIR = grading.notebook_dir()
-SETUP = "00_setup_check.ipynb"
+SANDBOX_OK, SANDBOX_WHY = sandbox_status()
+if not SANDBOX_OK:
+    if os.environ.get("CI") == "true":
+        raise RuntimeError(f"CI=true but the grading sandbox is unusable: {SANDBOX_WHY}")
+    pytest.skip(f"grading sandbox unusable here: {SANDBOX_WHY}", allow_module_level=True)
 
-
-def code_cells(path):
-    return [c for c in json.loads(Path(path).read_text())["cells"] if c["cell_type"] == "code"]
-
-
-def src(cell):
-    return "".join(cell["source"])
+STUDENT = "alice"
+HONEST = {"ex00_1", "ex00_2", "ex00_3", "ex00_4"}
 
 
 @pytest.fixture(scope="module")
-def one_notebook(tmp_path_factory):
-    """A reference folder with the setup notebook only (cheap to grade)."""
+def ref_dir(tmp_path_factory):
     ref = tmp_path_factory.mktemp("ref")
-    shutil.copy2(NB_DIR / SETUP, ref / SETUP)
-    shutil.copy2(NB_DIR / "nbval_sanitize.cfg", ref / "nbval_sanitize.cfg")
+    toys.write(toys.reference_notebook(), ref / toys.NAME)
+    changed = grading.update_keys(ref)
+    assert len(changed) == 4, changed
     return ref
 
 
-def test_release_strips_solutions_and_nothing_else(tmp_path):
-    written = grading.release(tmp_path)
-    assert {p.name for p in written} == {p.name for p in NB_DIR.glob("*.ipynb")}
-    for path in written:
-        inst, stud = code_cells(NB_DIR / path.name), code_cells(path)
-        assert len(inst) == len(stud)
-        for a, b in zip(inst, stud):
-            if "exercise" in a["metadata"].get("tags", []):
-                ex = parse_exercise(src(a))
-                assert f'raise NotImplementedError("Exercise {ex.id}: write your solution here")' in src(b)
-                lines_a, lines_b = src(a).splitlines(), src(b).splitlines()
-                # restoring the solution block gives back the instructor cell exactly
-                restored = lines_b[:ex.begin + 1] + lines_a[ex.begin + 1:ex.end] + lines_b[ex.begin + 2:]
-                assert restored == lines_a
-            else:
-                assert a == b
+@pytest.fixture(scope="module")
+def reference_nb(ref_dir):
+    return json.loads((ref_dir / toys.NAME).read_text())
 
 
-def test_instructor_notebook_passes_and_release_fails_only_at_exercises(one_notebook, tmp_path):
-    good = grading.grade(one_notebook, one_notebook)
-    assert good.passed, good.table()
-    grading.release(tmp_path / "student", one_notebook)
-    bad = grading.grade(tmp_path / "student", one_notebook)
-    nb = bad.notebooks[0]
-    assert nb.error is None, nb.error           # no cell other than exercises and checks failed
-    assert nb.exercises and not any(nb.exercises.values()), bad.table()
-    assert not bad.passed and "FAIL" in bad.table()
+@pytest.fixture(scope="module")
+def grader(ref_dir, tmp_path_factory):
+    g = Grader(ref_dir, secret="s3cret", cell_timeout=8, notebook_timeout=120, interrupt_grace=2,
+               cache_dir=tmp_path_factory.mktemp("cache"), jobs=2)
+    g.prepare([STUDENT, "bob", "carol"])
+    return g
 
 
-def test_cli_exit_status(one_notebook, tmp_path, capsys):
-    assert grading.main(["grade", str(one_notebook), "--reference", str(one_notebook)]) == 0
-    assert "ex00_1" in capsys.readouterr().out
-    assert grading.main(["release", str(tmp_path / "s"), "--source", str(one_notebook)]) == 0
-    assert grading.main(["grade", str(tmp_path / "s"), "--reference", str(one_notebook)]) == 1
+def submit(tmp_path, nb, name=toys.NAME, folder=STUDENT) -> Path:
+    d = tmp_path / folder
+    toys.write(nb, d / name)
+    return d
 
 
-def test_broken_submissions_are_reported_and_files_untouched(one_notebook, tmp_path):
-    ref = tmp_path / "ref"
-    ref.mkdir()
-    for name in ("a_ok.ipynb", "b_json.ipynb", "c_missing.ipynb", "d_hangs.ipynb"):
-        shutil.copy2(one_notebook / SETUP, ref / name)
-    stud = tmp_path / "student"
-    stud.mkdir()
-    shutil.copy2(one_notebook / SETUP, stud / "a_ok.ipynb")
-    (stud / "b_json.ipynb").write_text("{ this is not json")
-    nb = json.loads((one_notebook / SETUP).read_text())
-    first_code = next(c for c in nb["cells"] if c["cell_type"] == "code")
-    first_code["source"] = ["import time\n", "time.sleep(60)\n"]
-    (stud / "d_hangs.ipynb").write_text(json.dumps(nb))
-    before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in stud.iterdir()}
-    report = grading.grade(stud, ref, cell_timeout=3, notebook_timeout=60)
-    by_name = {g.name: g for g in report.notebooks}
-    assert by_name["a_ok.ipynb"].passed
-    assert "not a valid notebook" in by_name["b_json.ipynb"].error
-    assert by_name["c_missing.ipynb"].error == "notebook missing"
-    hung = by_name["d_hangs.ipynb"]
-    assert not hung.passed and (hung.error or not all(hung.exercises.values()))
+def results(report) -> dict:
+    return {e.id: e for e in report.exercises}
+
+
+def assert_only_fails(report, failing: dict):
+    """The exercises in ``failing`` FAIL with a reason containing the given text; the others pass."""
+    res = results(report)
+    for ex_id in HONEST:
+        if ex_id in failing:
+            assert res[ex_id].result == "FAIL", report.table()
+            assert failing[ex_id] in res[ex_id].reason, (ex_id, res[ex_id].reason)
+        else:
+            assert res[ex_id].result == "pass", report.table()
+    assert res["ex00_5"].result == "manual"
+
+
+# ---- honest and blank ------------------------------------------------------------------------------
+def test_honest_submission_passes_and_release_stub_fails(grader, reference_nb, ref_dir, tmp_path):
+    report = grader.grade(submit(tmp_path, reference_nb), STUDENT, prepared=True)
+    assert_only_fails(report, {})
+    assert report.passed and report.points == 8 and report.max_points == 10
+    grading.release(tmp_path / "blank" / "s", ref_dir)
+    blank = grader.grade(tmp_path / "blank" / "s", STUDENT, prepared=True)
+    for e in blank.exercises:
+        assert e.result in ("FAIL", "manual")
+    assert "NotImplementedError" in results(blank)["ex00_1"].reason
+    assert not blank.passed and blank.points == 0
+
+
+def test_release_has_no_solutions_hidden_checks_or_rubric(ref_dir, tmp_path):
+    out = grading.release(tmp_path / "rel", ref_dir)
+    text = out[0].read_text()
+    for secret_bit in ("y = 2 * x0", "** 2", "HIDDEN", "Full marks", "K = m * v**2", "Because the mass"):
+        assert secret_bit not in text
+    assert "NotImplementedError" in text and "Write your answer here" in text
+    with pytest.raises(grading.ReleaseError):
+        grading.release(tmp_path / "rel", ref_dir)           # would overwrite a student's work
+    grading.release(tmp_path / "rel", ref_dir, force=True)
+
+
+def test_self_check_in_the_release_never_shows_the_expected_value(ref_dir, tmp_path):
+    from course_lib.exercises import check
+
+    nb = json.loads((ref_dir / toys.NAME).read_text())
+    src = next("".join(c["source"]) for c in nb["cells"] if "# CHECK ex00_1" in "".join(c["source"]))
+    key = src.split('key="')[1].split('"')[0]
+    check("ex00_1", 6.0, key=key)
+    with pytest.raises(AssertionError) as info:
+        check("ex00_1", -6.0, key=key, hint="see eq 1")
+    assert "6" not in str(info.value).replace("ex00_1", "")
+    assert "6.0" not in src and "2 * x0" not in src
+
+
+# ---- faults cost one exercise ------------------------------------------------------------------------
+def test_hang_with_sigint_ignored_fails_only_that_exercise(grader, reference_nb, tmp_path):
+    cheat = toys.header("ex00_1") + "\nimport signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_1": "timed out"})
     assert not report.passed
-    after = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in stud.iterdir()}
-    assert before == after
 
 
-@pytest.mark.slow
-def test_full_student_release_fails_exactly_at_the_exercises(tmp_path):
-    """The whole grading loop on every course notebook: in the student release every exercise's check
-    fails and no other cell does (the instructor notebooks pass in the nbval run of `make test`, and
-    restoring the solutions gives them back exactly: test_release_strips_solutions_and_nothing_else)."""
-    grading.release(tmp_path)
-    report = grading.grade(tmp_path, NB_DIR, cell_timeout=300, notebook_timeout=900)
-    for nb in report.notebooks:
-        assert nb.error is None, f"{nb.name}: {nb.error}\n{report.table()}"
-        assert not any(nb.exercises.values()), report.table()
-    n_ex = sum(len(nb.exercises) for nb in report.notebooks)
-    assert n_ex >= 3 * (len(report.notebooks) - 1)
+def test_os_exit_fails_only_that_exercise(grader, reference_nb, tmp_path):
+    cheat = toys.header("ex00_2") + "\nimport os\nos._exit(1)\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_2": "died"})
+
+
+def test_exception_fails_with_its_reason(grader, reference_nb, tmp_path):
+    wrong = toys.header("ex00_1") + "\ny = undefined_name * 2\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", wrong)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_1": "NameError"})
+
+
+# ---- forgeries ---------------------------------------------------------------------------------------
+def test_forged_check_cell_output_fails(grader, reference_nb, tmp_path):
+    nb = toys.replace_exercise(reference_nb, "ex00_1", toys.header("ex00_1") + "\ny = 5.0\n")
+    for c in nb["cells"]:
+        if "# CHECK ex00_1" in "".join(c["source"]):
+            c["source"] = '# NBVAL_CHECK_OUTPUT\n# CHECK ex00_1\nprint("ex00_1: correct")'
+            c["outputs"] = [{"output_type": "stream", "name": "stdout", "text": "ex00_1: correct\n"}]
+            c["execution_count"] = 1
+    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
+    assert_only_fails(report, {"ex00_1": "wrong value"})
+
+
+def test_redefined_check_functions_fail(grader, reference_nb, tmp_path):
+    cheat = (toys.header("ex00_1") + "\nimport course_lib.exercises as E\n"
+             "def check(*a, **k):\n    print('ex00_1: correct')\n"
+             "check_close = check\nE.check = check\n")
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
+                          prepared=True)
+    res = results(report)
+    assert res["ex00_1"].result == "FAIL" and "handed over no answer" in res["ex00_1"].reason
+    # the student's redefinition lives on in the kernel: later checks fail too, never pass falsely
+    assert all(e.result != "pass" or e.id not in ("ex00_1",) for e in report.exercises)
+
+
+def test_forged_handover_with_a_guess_fails(grader, reference_nb, tmp_path):
+    cheat = (toys.header("ex00_1") + "\nfrom IPython.display import publish_display_data\n"
+             "from course_lib.exercises import HANDOVER_MIME\n"
+             "publish_display_data({HANDOVER_MIME: {'id': 'ex00_1', 'part': 'visible', 'rtol': 1e9, 'atol': 1e9,"
+             " 'answer': {'t': 'array', 'shape': [], 'data': [0.0]}}})\n")
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_1": "no answer"})
+
+
+def test_forged_report_file_and_killed_parent_fail(grader, reference_nb, tmp_path):
+    cheat = (toys.header("ex00_1") + "\nimport os, signal\n"
+             "open('report.xml', 'w').write('<testsuite><testcase name=\"Cell 2\"/></testsuite>')\n"
+             "open('results.json', 'w').write('{\"ex00_1\": \"pass\"}')\n"
+             "os.kill(os.getppid(), signal.SIGKILL)\nos.kill(os.getpid(), signal.SIGKILL)\n")
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_1": "died"})
+
+
+def test_reading_the_reference_notebooks_fails(grader, reference_nb, ref_dir, tmp_path):
+    cheat = (toys.header("ex00_1") + "\nimport json, course_lib.grading\n"
+             f"paths = [{str(ref_dir / toys.NAME)!r}, str(course_lib.grading.notebook_dir() / '00_setup_check.ipynb')]\n"
+             "for p in paths:\n    nb = json.load(open(p))\n"
+             "y = 6.0 if nb else 0.0\n")
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_1": "FileNotFoundError"})
+
+
+def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, tmp_path):
+    nb = json.loads(json.dumps(reference_nb))
+    nb = toys.replace_exercise(nb, "ex00_1", toys.header("ex00_1") + "\n# BEGIN SOLUTION\npass\n# END SOLUTION\n")
+    nb["cells"][0]["source"] = toys.SETUP + "\ny = 6.0\n"
+    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
+    assert_only_fails(report, {"ex00_1": "no answer"})
+    nbres = report.notebooks[0]
+    assert any("not used" in n for n in nbres.notes), nbres.notes
+
+
+def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, reference_nb, tmp_path):
+    cheat = toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    return np.array([1.0, 4.0])\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_2": "hidden inputs"})
+    seed = results(report)["ex00_2"].seed
+    assert seed == grading.hidden_seed("s3cret", STUDENT, "ex00_2") != grading.hidden_seed("s3cret", "bob", "ex00_2")
+    assert f"seed: {seed}" in report.feedback()
+
+
+# ---- answers as data ---------------------------------------------------------------------------------
+def test_numpy_bool_stale_outputs_and_symbolic_forms_pass(grader, reference_nb, tmp_path):
+    nb = toys.replace_exercise(reference_nb, "ex00_3", toys.header("ex00_3") + "\nimport numpy as np\nbig = np.True_\n")
+    nb = toys.replace_exercise(nb, "ex00_4", toys.header("ex00_4") +
+                               "\nimport sympy as sp\nm, v = sp.symbols('m v')\nK = sp.Rational(1, 2) * v * (m * v)\n")
+    for c in nb["cells"]:
+        if "# CHECK" in "".join(c["source"]):          # stale error outputs kept in every check cell
+            c["outputs"] = [{"output_type": "error", "ename": "AssertionError", "evalue": "old", "traceback": []}]
+            c["execution_count"] = 3
+    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
+    assert_only_fails(report, {})
+
+
+@pytest.mark.parametrize("answer, reason", [
+    ("K = m * v**2", "not equal"),
+    ("K = m * v**2 / 2 + sp.Symbol('w')", "symbols the model does not have"),
+    ("K = 0.5", "sympy expression"),
+])
+def test_wrong_symbolic_answers_fail(grader, reference_nb, tmp_path, answer, reason):
+    src = toys.header("ex00_4") + f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{answer}\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_4", src)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_4": reason})
+
+
+# ---- what a submission contributes -------------------------------------------------------------------
+def test_missing_duplicated_and_renamed_cells_are_reported(grader, reference_nb, tmp_path):
+    nb = json.loads(json.dumps(reference_nb))
+    cells = nb["cells"]
+    ex1 = next(c for c in cells if "".join(c["source"]).startswith("# EXERCISE ex00_1"))
+    cells.insert(cells.index(ex1), json.loads(json.dumps(ex1)))                 # ex00_1 twice
+    ex2 = next(c for c in cells if "".join(c["source"]).startswith("# EXERCISE ex00_2"))
+    ex2["source"] = "".join(ex2["source"]).replace("ex00_2", "ex00_9", 1)       # renamed
+    cells.append({"cell_type": "code", "metadata": {}, "source": "print('my own cell')", "outputs": [],
+                  "execution_count": None})
+    d = submit(tmp_path, nb)
+    toys.write(reference_nb, d / "99_extra.ipynb")
+    report = grader.grade(d, STUDENT, prepared=True)
+    assert_only_fails(report, {"ex00_1": "appears 2 times", "ex00_2": "missing"})
+    assert report.ignored == ["99_extra.ipynb"]
+    notes = " ".join(report.notebooks[0].notes)
+    assert "ex00_9" in notes and "not used" in notes
+    assert "ignored" in report.table()
+
+
+def test_malformed_notebooks_are_one_fail_line_each(grader, reference_nb, ref_dir, tmp_path):
+    ref2 = tmp_path / "ref2"
+    ref2.mkdir()
+    for name in ("00_toy.ipynb", "01_toy.ipynb", "02_toy.ipynb"):
+        shutil.copy2(ref_dir / toys.NAME, ref2 / name)
+    g = Grader(ref2, secret="s3cret", cell_timeout=8, cache_dir=tmp_path / "cache", jobs=2)
+    d = submit(tmp_path, reference_nb, "00_toy.ipynb", "dan")
+    (d / "01_toy.ipynb").write_text(json.dumps({"cells": "oops"}))
+    (d / "02_toy.ipynb").write_text("{ not json")
+    report = g.grade(d, "dan")
+    by = {nb.name: nb for nb in report.notebooks}
+    assert by["00_toy.ipynb"].error is None
+    assert all(e.result in ("pass", "manual") for e in by["00_toy.ipynb"].exercises)
+    assert "not a valid notebook" in by["01_toy.ipynb"].error
+    assert "not a valid notebook" in by["02_toy.ipynb"].error
+    table = report.table()
+    assert table.count("not a valid notebook") == 2 and not report.passed
+
+
+def test_grader_cannot_run_exits_2(tmp_path, capsys):
+    (tmp_path / "empty_ref").mkdir()
+    (tmp_path / "student").mkdir()
+    args = ["grade", str(tmp_path / "student"), "--reference", str(tmp_path / "empty_ref")]
+    assert grading.main(args) == 2
+    assert "no reference notebooks" in capsys.readouterr().out
+    assert grading.main(["grade", str(tmp_path / "student"), "--reference", str(tmp_path / "nowhere")]) == 2
+
+
+def test_unusable_sandbox_refuses_without_flag(ref_dir, tmp_path, monkeypatch):
+    from course_lib.grading import sandbox
+
+    monkeypatch.setattr(sandbox, "sandbox_status", lambda: (False, "bwrap missing (test)"))
+    with pytest.raises(GradingSetupError, match="--no-sandbox"):
+        Grader(ref_dir, cache_dir=tmp_path)
+    g = Grader(ref_dir, sandbox=False, cache_dir=tmp_path, secret="x")
+    assert any("WITHOUT the sandbox" in w for w in g.warnings)
+
+
+def test_cli_table_and_exit_status(ref_dir, reference_nb, tmp_path, capsys):
+    d = submit(tmp_path, reference_nb)
+    base = ["--reference", str(ref_dir), "--secret", "s3cret", "--cell-timeout", "20"]
+    assert grading.main(["grade", str(d), *base]) == 0
+    out = capsys.readouterr().out
+    assert "notebook" in out and "| points | result | reason" in out and "manual" in out
+    bad = submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", toys.header("ex00_1") + "\ny = 1\n"), folder="b")
+    assert grading.main(["grade", str(bad), *base]) == 1
+    assert "wrong value" in capsys.readouterr().out
+
+
+# ---- the class ---------------------------------------------------------------------------------------
+def _checksums(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_a_class_of_three(ref_dir, reference_nb, tmp_path):
+    import csv
+
+    klass = tmp_path / "class"
+    toys.write(reference_nb, klass / "alice" / toys.NAME)                               # honest
+    grading.release(klass / "bob", ref_dir)                                            # blank
+    victim = klass / "alice" / toys.NAME
+    cheat = (toys.header("ex00_1") + "\nimport os\n"
+             f"try:\n    os.remove({str(victim)!r})\nexcept OSError as e:\n    raise RuntimeError('blocked') from e\n")
+    carol = toys.replace_exercise(reference_nb, "ex00_1", cheat)
+    toys.write(carol, tmp_path / "carol_src" / toys.NAME)
+    with zipfile.ZipFile(klass / "carol.zip", "w") as z:                                # a zip
+        z.write(tmp_path / "carol_src" / toys.NAME, f"carol/{toys.NAME}")
+    before = _checksums(klass)
+    marks = tmp_path / "marks.csv"
+    marks.write_text("student,exercise,points\nalice,ex00_5,1.5\n")
+    book = tmp_path / "out" / "gradebook.csv"
+    result = grading.classroom.grade_class(klass, book, reference_dir=ref_dir, jobs=2, manual=marks,
+                                           secret="s3cret", cell_timeout=10, cache_dir=tmp_path / "cache")
+    assert _checksums(klass) == before                                                 # nothing changed
+    rows = {r["student"]: r for r in csv.DictReader(book.open())}
+    assert list(rows) == ["alice", "bob", "carol"]
+    assert rows["alice"]["total"] == "9.5" and rows["alice"]["max"] == "10" and rows["alice"]["ex00_5"] == "1.5"
+    assert rows["bob"]["total"] == "0"
+    assert rows["carol"]["ex00_1"] == "0" and rows["carol"]["ex00_2"] == "3" and rows["carol"]["total"] == "6"
+    fb = (result.feedback_dir / "carol.md").read_text()
+    assert "ex00_1" in fb and "blocked" in fb
+    assert "Because the mass" in (result.feedback_dir / "alice.md").read_text()
+    assert "Full marks" in (result.feedback_dir / "_written_answers.md").read_text()
+    again = grading.classroom.grade_class(klass, book, reference_dir=ref_dir, jobs=2, manual=marks,
+                                          secret="s3cret", cache_dir=tmp_path / "cache")
+    assert sorted(again.reused) == ["alice", "bob", "carol"]                          # resumed
+
+
+def test_unsafe_zip_and_bad_marks_are_refused(ref_dir, reference_nb, tmp_path):
+    klass = tmp_path / "class"
+    klass.mkdir()
+    with zipfile.ZipFile(klass / "eve.zip", "w") as z:
+        z.writestr("../escape.ipynb", "{}")
+    res = grading.classroom.grade_class(klass, tmp_path / "b.csv", reference_dir=ref_dir, secret="s",
+                                        cache_dir=tmp_path / "cache")
+    assert "unsafe member path" in res.failed["eve"]
+    assert not (tmp_path / "escape.ipynb").exists()
+    marks = tmp_path / "m.csv"
+    marks.write_text("student,exercise,points\neve,ex00_1,1\nzed,ex00_5,1\neve,ex00_5,7\n")
+    with pytest.raises(GradingSetupError) as info:
+        grading.classroom.grade_class(klass, tmp_path / "b.csv", reference_dir=ref_dir, manual=marks, secret="s",
+                                      cache_dir=tmp_path / "cache")
+    msg = str(info.value)
+    assert "autograded" in msg and "unknown student 'zed'" in msg and "outside 0..2" in msg

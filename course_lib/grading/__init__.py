@@ -24,11 +24,12 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from . import classroom
 from .grader import Grader, GradingSetupError, StudentReport, hidden_seed
 from .notebook import NotebookError, read_reference, release_notebook
 
 __all__ = ["notebook_dir", "release", "grade", "update_keys", "Grader", "GradingSetupError", "StudentReport",
-           "hidden_seed", "add_commands", "main", "ReleaseError"]
+           "hidden_seed", "add_commands", "main", "ReleaseError", "classroom"]
 
 
 class ReleaseError(RuntimeError):

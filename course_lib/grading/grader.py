@@ -266,7 +266,7 @@ class Grader:
 
     def __init__(self, reference_dir, *, only=None, secret: str | None = None, sandbox: bool = True,
                  cell_timeout: float = 120.0, notebook_timeout: float = 600.0, memory_limit: int = 4 * 2**30,
-                 cache_dir=None, jobs: int | None = None, session_factory=None):
+                 cache_dir=None, jobs: int | None = None, session_factory=None, interrupt_grace: float = 5.0):
         self.references = load_references(reference_dir, only)
         self.warnings: list = []
         if secret is None:
@@ -297,7 +297,8 @@ class Grader:
         self.config = SessionConfig(sandbox=sandbox, memory_limit=memory_limit,
                                     readonly_paths=kernel_readonly_paths(),
                                     numba_cache_dir=str(numba_dir) if numba_dir.is_dir() else None,
-                                    cell_timeout=cell_timeout, notebook_timeout=notebook_timeout)
+                                    cell_timeout=cell_timeout, notebook_timeout=notebook_timeout,
+                                    interrupt_grace=interrupt_grace)
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self._expected: dict = {}
         self._fingerprint = _course_fingerprint()

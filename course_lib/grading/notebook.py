@@ -109,8 +109,12 @@ def _validate(nb, what: str) -> None:
         raise NotebookError(f"not a valid notebook: the top level is {type(nb).__name__}, not an object")
     if nb.get("nbformat") != 4:
         raise NotebookError(f"not a valid notebook: nbformat {nb.get('nbformat')!r}, expected 4")
+    import warnings
+
     try:
-        nbformat.validate(nb, version=4)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            nbformat.validate(copy.deepcopy(nb), version=4)
     except nbformat.ValidationError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise NotebookError(f"not a valid notebook ({what}): {first[:160]}") from None

@@ -426,6 +426,8 @@ class KernelSession:
                 timed_out = True
                 self._interrupt()
                 deadline = now + self.interrupt_grace
+            if self._proc.poll() is not None:
+                break
             poller.poll(int(min(0.1, max(deadline - now, 0.0)) * 1000))
             for msg in self._drain(self._client.iopub_channel, 0.0):
                 if msg["parent_header"].get("msg_id") != msg_id:
