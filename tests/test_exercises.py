@@ -25,7 +25,7 @@ def test_correct_within_tolerance_and_array_like(capsys):
 @pytest.mark.parametrize(
     "answer, expected, words",
     [
-        (18.0, 19.62, ["wrong value", "largest error is 1.62", "expected 19.62"]),
+        (18.0, 19.62, ["wrong value", "1 of 1"]),
         ([1.0, 2.0, 3.5], [1.0, 2.0, 3.0], ["wrong value", "index (2,)", "1 of 3"]),
         (np.zeros((2, 2)), np.eye(2), ["2 of 4", "index (0, 0)"]),
         (np.ones(3), np.ones(2), ["wrong shape", "shape (2,)", "shape (3,)"]),
@@ -50,11 +50,13 @@ def test_wrong_answers_raise_with_the_exercise_id(answer, expected, words, capsy
     assert capsys.readouterr().out == ""
 
 
-def test_reveal_false_hides_the_expected_value():
+def test_reveal_false_hides_the_expected_value_and_the_error():
     with pytest.raises(AssertionError) as info:
-        check_close(EX, 18.0, 19.62, reveal=False)
-    assert "19.62" not in str(info.value)
-    assert "largest error is 1.62" in str(info.value)
+        check_close(EX, 18.0, 19.62)
+    assert "19.62" not in str(info.value) and "1.62" not in str(info.value)
+    with pytest.raises(AssertionError) as info:
+        check_close(EX, 18.0, 19.62, reveal=True)
+    assert "expected 19.62" in str(info.value) and "largest error is 1.62" in str(info.value)
 
 
 def test_symbolic_answer_is_reported_not_crashed():

@@ -169,8 +169,15 @@ def test_exercise_format(path):
         assert lines[:2] == [CHECK_MARKER, f"# CHECK {exercise.id}"], (
             f"{where}: a check cell starts with '{CHECK_MARKER}' and '# CHECK {exercise.id}'"
         )
-        assert re.search(rf"\bcheck_(close|true)\(\s*\"{exercise.id}\"", _source(check)), (
-            f"{where}: the check cell must call check_close(\"{exercise.id}\", ...) or check_true(...)"
+        check_src = _source(check)
+        assert re.search(rf"\bcheck\(\s*\"{exercise.id}\"", check_src), (
+            f"{where}: the check cell must call check(\"{exercise.id}\", answer, key=...)"
+        )
+        assert re.search(r'key="ck1:[A-Za-z0-9_\-]+"', check_src), (
+            f"{where}: the check cell needs its key: run `python -m course_lib regenerate keys`"
+        )
+        assert "reveal=True" not in check_src and "course_lib." not in check_src, (
+            f"{where}: a check cell shows no library call and never reveals the expected value"
         )
 
         # The answer variables are bound in the solution block and named in the task.
@@ -190,6 +197,8 @@ def test_exercise_format(path):
             later = cells[later_index]
             if later.cell_type != "code" or not tainted:
                 continue
+            if set(later.metadata.get("tags", [])) & {"instructor", "hidden"}:
+                continue  # instructor-only cells may read the reference answer (cross-checks, hidden checks)
             later_tree = _python(_source(later))
             used = _loads(later_tree) & tainted
             assert not used, (
