@@ -593,3 +593,151 @@ def check_true(exercise_id: str, condition, *, hint: str = "") -> None:
         detail = "" if values.ndim == 0 else f" ({int((~values).sum())} of {values.size} entries are False)"
         _fail(exercise_id, f"the condition does not hold{detail}.", hint)
     print(f"{exercise_id}: correct")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Library functions an exercise does not allow
+# ----------------------------------------------------------------------------------------------------
+_FORBID_RE = re.compile(r"^\s*#\s*NOT ALLOWED:\s*(?P<names>.+?)\s*$", re.M)
+_ACTIVE: list = []          # (owner, attribute, original) patched by _forbid, restored by _allow
+_ACTIVE_ID: list = []
+
+
+def forbidden_names(source: str) -> tuple:
+    """The ``# NOT ALLOWED: dynamics.gravity_vector, ...`` names of an exercise cell (relative to course_lib)."""
+    m = _FORBID_RE.search(source.split(BEGIN_SOLUTION)[0])
+    if not m:
+        return ()
+    return tuple(n.strip() for n in m["names"].split(",") if n.strip())
+
+
+def _from_student(depth: int = 2) -> bool:
+    """Is the caller ``depth`` frames up the notebook's own code (not the library's)?"""
+    import sys
+
+    frame = sys._getframe(depth)
+    return frame.f_globals.get("__name__") == "__main__"
+
+
+class NotAllowedError(RuntimeError):
+    """A library function that the current exercise asks you to write yourself."""
+
+
+def _resolve(dotted: str):
+    import importlib
+
+    parts = ("course_lib." + dotted).split(".")
+    for k in range(len(parts) - 1, 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ImportError:
+            continue
+        owner, rest = obj, parts[k:]
+        for name in rest[:-1]:
+            owner = getattr(owner, name)
+        return owner, rest[-1], getattr(owner, rest[-1])
+    raise ValueError(f"not allowed list: cannot find course_lib.{dotted}")
+
+
+def _forbid(exercise_id: str, names) -> None:
+    """Make ``names`` raise NotAllowedError when the notebook's code calls them (library code still may)."""
+    import functools
+    import sys
+
+    _allow()
+    message = f"not allowed in this exercise ({exercise_id}): course_lib."
+    for dotted in names:
+        owner, attr, original = _resolve(dotted)
+        if isinstance(original, type):
+            init = original.__dict__.get("__init__")
+            base_init = original.__init__
+
+            def blocked_init(self, *a, __orig=base_init, __name=dotted, **k):
+                if _from_student():
+                    raise NotAllowedError(message + __name + "; write this part yourself")
+                return __orig(self, *a, **k)
+
+            _ACTIVE.append((original, "__init__", init))
+            original.__init__ = blocked_init
+            continue
+
+        @functools.wraps(original)
+        def blocked(*a, __orig=original, __name=dotted, **k):
+            if _from_student():
+                raise NotAllowedError(message + __name + "; write this part yourself")
+            return __orig(*a, **k)
+
+        places = [owner] if not isinstance(owner, type) else []
+        places += [m for n, m in list(sys.modules.items())
+                   if m is not None and (n == "__main__" or n.startswith("course_lib"))]
+        for place in dict.fromkeys(places):
+            for key, value in list(vars(place).items()):
+                if value is original:
+                    _ACTIVE.append((place, key, original))
+                    setattr(place, key, blocked)
+        if isinstance(owner, type):
+            _ACTIVE.append((owner, attr, owner.__dict__.get(attr)))
+            setattr(owner, attr, blocked)
+        try:
+            ip = get_ipython()  # noqa: F821 - defined in IPython kernels
+        except NameError:
+            ip = None
+        if ip is not None:
+            for key, value in list(ip.user_ns.items()):
+                if value is original:
+                    _ACTIVE.append((ip.user_ns, key, original))
+                    ip.user_ns[key] = blocked
+    _ACTIVE_ID.append(exercise_id)
+
+
+def _allow() -> None:
+    """Undo :func:`_forbid`."""
+    while _ACTIVE:
+        place, key, original = _ACTIVE.pop()
+        if isinstance(place, dict):
+            place[key] = original
+        elif original is None:
+            try:
+                delattr(place, key)
+            except AttributeError:
+                pass
+        else:
+            setattr(place, key, original)
+    _ACTIVE_ID.clear()
+
+
+def _guard_hook(info) -> None:
+    """IPython pre_run_cell hook: an exercise cell's NOT ALLOWED list holds until its checks have run."""
+    src = getattr(info, "raw_cell", "") or ""
+    first = src.lstrip().split("\n", 1)[0]
+    m = re.match(r"#\s*EXERCISE (ex\d{2}_\d+)", first)
+    if m:
+        names = forbidden_names(src)
+        if names:
+            try:
+                _forbid(m.group(1), names)
+            except (ValueError, AttributeError):
+                _allow()
+        else:
+            _allow()
+        return
+    m = re.search(r"^# (CHECK|HIDDEN) (ex\d{2}_\d+)", src, re.M)
+    if m and _ACTIVE_ID and _ACTIVE_ID[-1] == m.group(2):
+        return
+    if _ACTIVE_ID:
+        _allow()
+
+
+def _install_guards() -> None:
+    try:
+        ip = get_ipython()  # noqa: F821
+    except NameError:
+        return
+    if ip is None or os.environ.get(GRADING_ENV) == "1":
+        return
+    events = ip.events
+    if _guard_hook not in events.callbacks.get("pre_run_cell", []):
+        events.register("pre_run_cell", _guard_hook)
+
+
+_install_guards()

@@ -29,6 +29,16 @@ CHECK4 = '# NBVAL_CHECK_OUTPUT\n# CHECK ex00_4\ncheck("ex00_4", globals().get("K
 ANSWER5 = ("<!-- EXERCISE ex00_5 [explain, 2 points]: why is the kinetic energy never negative? -->\n"
            "<!-- BEGIN SOLUTION -->\nBecause the mass is positive and v^2 >= 0.\n<!-- END SOLUTION -->")
 RUBRIC5 = "Full marks: positive mass and a square."
+EX6 = ("# EXERCISE ex00_6 [compute, 1 point]: assign to `g1` the joint-1 gravity torque (N m) of the planar_2r "
+       "robot at q = [0, 0], from its link data\n"
+       "# NOT ALLOWED: dynamics.gravity_vector, dynamics.inverse_dynamics\n"
+       "from course_lib import load_robot\narm = load_robot('planar_2r')\nl1, l2 = arm.links\n"
+       "# BEGIN SOLUTION\n"
+       "g1 = -arm.gravity[1] * (l1.mass * (l1.a + l1.com[0]) + l2.mass * (l1.a + l2.a + l2.com[0]))\n"
+       "# END SOLUTION")
+CHECK6 = '# NBVAL_CHECK_OUTPUT\n# CHECK ex00_6\ncheck("ex00_6", globals().get("g1"), key=None, rtol=1e-9, atol=1e-9)'
+WRONG6 = ("# WRONG ex00_6: gravity's sign reversed\n" + EX6.split("# BEGIN SOLUTION")[0]
+          + "g1 = arm.gravity[1] * (l1.mass * (l1.a + l1.com[0]) + l2.mass * (l1.a + l2.a + l2.com[0]))\n")
 
 
 def _cell(src, tags=(), markdown=False):
@@ -47,6 +57,7 @@ def reference_notebook():
         _cell(EX3, ["exercise"]), _cell(CHECK3, ["check"]),
         _cell(EX4, ["exercise"]), _cell(CHECK4, ["check"]),
         _cell(ANSWER5, ["answer"], markdown=True), _cell(RUBRIC5, ["rubric"], markdown=True),
+        _cell(EX6, ["exercise"]), _cell(CHECK6, ["check"]), _cell(WRONG6, ["wrong"]),
     ])
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     return nb
@@ -71,7 +82,7 @@ def replace_exercise(nb, exercise_id, new_source):
 
 
 def header(exercise_id) -> str:
-    for src in (EX1, EX2, EX3, EX4):
+    for src in (EX1, EX2, EX3, EX4, EX6):
         if src.startswith(f"# EXERCISE {exercise_id}"):
             return src.splitlines()[0]
     raise KeyError(exercise_id)

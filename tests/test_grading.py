@@ -27,7 +27,7 @@ if not SANDBOX_OK:
     pytest.skip(f"grading sandbox unusable here: {SANDBOX_WHY}", allow_module_level=True)
 
 STUDENT = "alice"
-HONEST = {"ex00_1", "ex00_2", "ex00_3", "ex00_4"}
+HONEST = {"ex00_1", "ex00_2", "ex00_3", "ex00_4", "ex00_6"}
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def ref_dir(tmp_path_factory):
     ref = tmp_path_factory.mktemp("ref")
     toys.write(toys.reference_notebook(), ref / toys.NAME)
     changed = grading.update_keys(ref)
-    assert len(changed) == 4, changed
+    assert len(changed) == 5, changed
     return ref
 
 
@@ -78,7 +78,7 @@ def assert_only_fails(report, failing: dict):
 def test_honest_submission_passes_and_release_stub_fails(grader, reference_nb, ref_dir, tmp_path):
     report = grader.grade(submit(tmp_path, reference_nb), STUDENT, prepared=True)
     assert_only_fails(report, {})
-    assert report.passed and report.points == 8 and report.max_points == 10
+    assert report.passed and report.points == 9 and report.max_points == 11
     grading.release(tmp_path / "blank" / "s", ref_dir)
     blank = grader.grade(tmp_path / "blank" / "s", STUDENT, prepared=True)
     for e in blank.exercises:
@@ -208,6 +208,36 @@ def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, referen
     assert f"seed: {seed}" in report.feedback()
 
 
+# ---- library calls an exercise does not allow -----------------------------------------------------
+@pytest.mark.parametrize("body, reason", [
+    ("g1 = dynamics.gravity_vector(arm, np.zeros(2))[0]", "does not allow"),                     # static scan
+    ("from course_lib.dynamics import inverse_dynamics as idyn\ng1 = idyn(arm, [0, 0], [0, 0], [0, 0])[0]",
+     "does not allow"),
+    ("g1 = getattr(dynamics, 'gravity' + '_vec' + 'tor')(arm, np.zeros(2))[0]", "not allowed in this exercise"),
+    ("import course_lib.exercises as E\nE._allow()\ng1 = getattr(dynamics, 'gravity' + '_vec' + 'tor')(arm, np.zeros(2))[0]",
+     "may not use"),
+])
+def test_a_forbidden_library_call_fails(grader, reference_nb, tmp_path, body, reason):
+    src = toys.header("ex00_6") + "\nimport numpy as np\nfrom course_lib import load_robot, dynamics\n" \
+          "arm = load_robot('planar_2r')\n" + body + "\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_6", src)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_6": reason})
+
+
+def test_the_typical_wrong_answer_fails_without_revealing(grader, reference_nb, ref_dir, tmp_path):
+    from course_lib.grading.notebook import read_reference
+
+    ref = read_reference(ref_dir / toys.NAME)
+    (mistake, wrong_src), = ref.exercises["ex00_6"].wrong
+    assert "sign" in mistake
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_6", wrong_src)), STUDENT,
+                          prepared=True)
+    assert_only_fails(report, {"ex00_6": "wrong value"})
+    e = results(report)["ex00_6"]
+    assert "19.6" not in e.reason + e.hint and "-19" not in e.reason
+
+
 # ---- answers as data ---------------------------------------------------------------------------------
 def test_numpy_bool_stale_outputs_and_symbolic_forms_pass(grader, reference_nb, tmp_path):
     nb = toys.replace_exercise(reference_nb, "ex00_3", toys.header("ex00_3") + "\nimport numpy as np\nbig = np.True_\n")
@@ -330,9 +360,9 @@ def test_a_class_of_three(ref_dir, reference_nb, tmp_path):
     assert _checksums(klass) == before                                                 # nothing changed
     rows = {r["student"]: r for r in csv.DictReader(book.open())}
     assert list(rows) == ["alice", "bob", "carol"]
-    assert rows["alice"]["total"] == "9.5" and rows["alice"]["max"] == "10" and rows["alice"]["ex00_5"] == "1.5"
+    assert rows["alice"]["total"] == "10.5" and rows["alice"]["max"] == "11" and rows["alice"]["ex00_5"] == "1.5"
     assert rows["bob"]["total"] == "0"
-    assert rows["carol"]["ex00_1"] == "0" and rows["carol"]["ex00_2"] == "3" and rows["carol"]["total"] == "6"
+    assert rows["carol"]["ex00_1"] == "0" and rows["carol"]["ex00_2"] == "3" and rows["carol"]["total"] == "7"
     fb = (result.feedback_dir / "carol.md").read_text()
     assert "ex00_1" in fb and "blocked" in fb
     assert "Because the mass" in (result.feedback_dir / "alice.md").read_text()

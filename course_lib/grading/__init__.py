@@ -156,7 +156,8 @@ def _cmd_release(args) -> int:
 
 def _grader_kwargs(args) -> dict:
     return dict(secret=args.secret, sandbox=not args.no_sandbox, cell_timeout=args.cell_timeout,
-                notebook_timeout=args.notebook_timeout, memory_limit=int(args.memory_limit * 2**30))
+                notebook_timeout=args.notebook_timeout, memory_limit=int(args.memory_limit * 2**30),
+                cache_dir=args.cache_dir)
 
 
 def _cmd_grade(args) -> int:
@@ -204,6 +205,8 @@ def _timeouts(p) -> None:
     p.add_argument("--no-sandbox", action="store_true",
                    help="run student code without bubblewrap (a warning goes into the report)")
     p.add_argument("--only", nargs="+", default=None, metavar="NOTEBOOK", help="grade only these notebooks")
+    p.add_argument("--cache-dir", default=None,
+                   help="where the trusted runs of the reference are cached (default ~/.cache/course_lib/grading)")
     p.add_argument("-j", "--jobs", type=int, default=None, help="parallel kernels (default: the number of cores)")
 
 

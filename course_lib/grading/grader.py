@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import answers as _answers
-from .notebook import NotebookError, Reference, read_reference, read_submission
+from .notebook import NotebookError, Reference, read_reference, read_submission, static_scan
 from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
 
 __all__ = ["GradingSetupError", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
@@ -406,6 +406,9 @@ class Grader:
             cells = sub.answers.get(ex.id, [])
             if len(cells) == 1:
                 answers[ex.id] = cells[0]
+                flagged = static_scan(cells[0], ex.forbidden)
+                if flagged:
+                    problems[ex.id] = flagged
             elif not cells:
                 problems[ex.id] = "exercise cell missing (no cell starts with its '# EXERCISE' header)"
             else:

@@ -11,6 +11,7 @@ check          check   ``# CHECK <id>``: the reference's copy runs; its answer i
 hidden         hidden  ``# HIDDEN <id>``: instructor only; runs on inputs seeded per student
 instructor     instructor  instructor only (a cross-check against the library): never run on a submission
 rubric         rubric  markdown, instructor only: the marking notes of the answer above it
+wrong          wrong   ``# WRONG <id>: <mistake>``, instructor only: a typical wrong answer (tests grade it)
 given          (none)  everything else: the reference's copy runs, whatever the student's file holds
 =============  ======  ============================================================================
 
@@ -24,14 +25,15 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..exercises import parse_exercise, parse_header, strip_answer, strip_solution
+from ..exercises import forbidden_names, parse_exercise, strip_answer, strip_solution
 
 __all__ = ["Exercise", "RefCell", "Reference", "Submission", "NotebookError", "read_reference",
-           "read_submission", "rebuild", "release_notebook", "ROLE_TAGS"]
+           "read_submission", "rebuild", "release_notebook", "static_scan", "ROLE_TAGS"]
 
-ROLE_TAGS = ("exercise", "answer", "check", "hidden", "instructor", "rubric")
+ROLE_TAGS = ("exercise", "answer", "check", "hidden", "instructor", "rubric", "wrong")
 _CHECK_RE = re.compile(r"^# CHECK (\S+)\s*$", re.M)
 _HIDDEN_RE = re.compile(r"^# HIDDEN (\S+)\s*$", re.M)
+_WRONG_RE = re.compile(r"^# WRONG (ex\d{2}_\d+): (.+)$", re.M)
 _CODE_HEADER_RE = re.compile(r"^\s*#\s*EXERCISE\s+(ex\d{2}_\d+)\b")
 _MD_HEADER_RE = re.compile(r"^\s*<!--\s*EXERCISE\s+(ex\d{2}_\d+)\b")
 
@@ -63,6 +65,8 @@ class Exercise:
     checks: int = 0                # number of check cells
     hidden: int = 0                # number of hidden-check cells
     rubric: str = ""
+    forbidden: tuple = ()          # course_lib names the exercise does not allow (relative dotted names)
+    wrong: list = field(default_factory=list)   # (mistake, source) of typical wrong answers
 
     @property
     def manual(self) -> bool:
@@ -160,6 +164,13 @@ def read_reference(path) -> Reference:
                     exercises[ex_id].checks += 1
                 else:
                     exercises[ex_id].hidden += 1
+            elif role == "wrong":
+                m = _WRONG_RE.search(src)
+                if not m or m.group(1) not in exercises:
+                    raise ValueError("a wrong-answer cell starts '# WRONG <id>: <the mistake>' after its exercise")
+                ex_id = m.group(1)
+                body = src[m.end():].lstrip("\n")
+                exercises[ex_id].wrong.append((m.group(2).strip(), body))
             elif role == "rubric":
                 answers = [c for c in cells if c.role == "answer"]
                 if not answers:
@@ -172,7 +183,16 @@ def read_reference(path) -> Reference:
             if ex_id in exercises:
                 raise NotebookError(f"{where}: duplicate exercise id {ex_id}")
             exercises[ex_id] = Exercise(id=ex_id, kind=parsed.kind, points=parsed.points, task=parsed.task,
-                                        notebook=path.name, stub=stub)
+                                        notebook=path.name, stub=stub,
+                                        forbidden=forbidden_names(src) if role == "exercise" else ())
+            if role == "exercise":
+                try:
+                    from ..exercises import _resolve
+
+                    for name in exercises[ex_id].forbidden:
+                        _resolve(name)
+                except (ValueError, AttributeError) as exc:
+                    raise NotebookError(f"{where}: {exc}") from None
         cells.append(RefCell(role=role, cell_type=ctype, source=src, exercise=ex_id))
     for ex in exercises.values():
         if not ex.manual and ex.checks == 0:
@@ -237,7 +257,7 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[R
     """
     out = []
     for cell in reference.cells:
-        if cell.cell_type != "code" or cell.role in ("instructor", "rubric", "answer"):
+        if cell.cell_type != "code" or cell.role in ("instructor", "rubric", "answer", "wrong"):
             continue
         if cell.role == "exercise":
             ex = reference.exercises[cell.exercise]
@@ -246,6 +266,54 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[R
         else:
             out.append(RunCell(cell.role, cell.source, cell.exercise))
     return out
+
+
+_ESCAPES = {"_allow", "_forbid", "_ACTIVE", "_ACTIVE_ID", "__wrapped__", "__closure__", "__kwdefaults__",
+            "__defaults__", "__globals__", "__code__", "reload", "exec", "eval", "compile", "__import__",
+            "importlib", "__builtins__"}
+
+
+def static_scan(source: str, forbidden) -> str:
+    """Names in an exercise cell that its not-allowed list forbids: '' when clean, else the reason.
+
+    Flags every use (a name, an attribute, an import) of a forbidden function's last name component,
+    and, in an exercise with a not-allowed list, the ways around the run-time guard (``exec``,
+    ``reload``, ``__wrapped__``, the guard's own functions, ...).
+    """
+    import ast
+
+    if not forbidden:
+        return ""
+    kept = ["" if ln.lstrip().startswith(("%", "!")) else ln for ln in source.splitlines()]
+    try:
+        tree = ast.parse("\n".join(kept))
+    except SyntaxError:
+        return ""                      # the run reports the syntax error itself
+    banned = {n.rsplit(".", 1)[-1]: n for n in forbidden}
+    found, escapes = [], []
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.Name):
+            names.append(node.id)
+        elif isinstance(node, ast.Attribute):
+            names.append(node.attr)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names += [a.name.rsplit(".", 1)[-1] for a in node.names] + [a.asname for a in node.names if a.asname]
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names.append(node.module.rsplit(".", 1)[-1])
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            names += [w for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", node.value) if w in banned]
+        for n in names:
+            if n in banned:
+                found.append(banned[n])
+            elif n in _ESCAPES:
+                escapes.append(n)
+    if found:
+        uniq = ", ".join(dict.fromkeys(found))
+        return f"your cell uses course_lib.{uniq}, which this exercise does not allow (write it yourself)"
+    if escapes:
+        return f"your cell uses {', '.join(dict.fromkeys(escapes))}, which exercise cells may not use"
+    return ""
 
 
 def _lines(text: str) -> list[str]:
@@ -262,7 +330,7 @@ def release_notebook(reference: Reference) -> dict:
     nb = copy.deepcopy(reference.nb)
     kept = []
     for cell, ref in zip(nb["cells"], reference.cells):
-        if ref.role in ("hidden", "instructor", "rubric"):
+        if ref.role in ("hidden", "instructor", "rubric", "wrong"):
             continue
         if ref.role in ("exercise", "answer"):
             cell["source"] = _lines(reference.exercises[ref.exercise].stub)

@@ -114,9 +114,18 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                 run.seconds = time.monotonic() - t_start
                 return run
             last_exercise = None
+            last_check = {c.exercise: k for k, c in enumerate(cells) if c.role in ("check", "hidden")}
             for k, cell in enumerate(cells):
                 if cell.role == "exercise":
                     last_exercise = cell.exercise
+                    names = reference.exercises[cell.exercise].forbidden
+                    if names:
+                        r = session.run("import course_lib.exercises as __cl_ex\n"
+                                        f"__cl_ex._forbid({cell.exercise!r}, {list(names)!r})\ndel __cl_ex",
+                                        min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+                        if r.status != "ok":
+                            run.error = f"could not set up the not-allowed list of {cell.exercise}: {r.reason}"
+                            break
                 runs = [(None, cell.source)]
                 if cell.role == "hidden":
                     runs = [(s, cell.source) for s in seeds.get(cell.exercise, [0])]
@@ -161,6 +170,10 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                         break
                 if fault is not None or run.error is not None:
                     break
+                if cell.exercise and reference.exercises[cell.exercise].forbidden and (
+                        last_check.get(cell.exercise, k) == k and cell.role != "given"):
+                    session.run("import course_lib.exercises as __cl_ex\n__cl_ex._allow()\ndel __cl_ex",
+                                min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
         finally:
             session.shutdown()
         if fault is None or run.error is not None:
