@@ -58,7 +58,7 @@ def _cmd_regenerate(args) -> int:
         from .grading import GradingSetupError, update_keys
 
         try:
-            changed += update_keys(check_only=args.check)
+            changed += update_keys(check_only=args.check, only=args.only)
         except GradingSetupError as exc:
             raise CommandError(str(exc)) from None
     for line in changed:
@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "check cells of the instructor notebooks from a trusted run.")
     r.add_argument("what", nargs="*", choices=["keys"], default=["keys"])
     r.add_argument("--check", action="store_true", help="only report what would change; exit 1 if anything would")
+    r.add_argument("--only", nargs="+", default=None, metavar="NN", help="only notebooks whose names start so")
     r.set_defaults(func=_cmd_regenerate)
     return parser
 

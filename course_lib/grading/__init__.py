@@ -83,11 +83,12 @@ def grade(student_dir, reference_dir=None, **kwargs) -> StudentReport:
 _KEY_ARG_RE = re.compile(r"key\s*=\s*(\"ck1:[A-Za-z0-9_\-]*\"|'ck1:[A-Za-z0-9_\-]*'|None)")
 
 
-def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False) -> list[str]:
+def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False, only=None) -> list[str]:
     """Recompute the key of every check cell from a trusted run of the instructor notebooks.
 
     Each check cell must hold a ``key=...`` argument (``key=None`` in a new cell).  Returns the list of
-    ``notebook: exercise`` whose key changed; with ``check_only`` nothing is written.
+    ``notebook: exercise`` whose key changed; with ``check_only`` nothing is written; ``only``: notebook
+    name prefixes (``["03", "04"]``) to limit the run.
     """
     from ..exercises import make_key
     from .answers import decode
@@ -96,6 +97,8 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
     src = Path(src_dir) if src_dir else notebook_dir()
     changed = []
     for path in sorted(src.glob("*.ipynb")):
+        if only and not any(path.name.startswith(p) for p in only):
+            continue
         ref = read_reference(path)
         if not any(not e.manual for e in ref.exercises.values()):
             continue
@@ -109,6 +112,7 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
             raise GradingSetupError(f"{path.name}: the instructor notebook does not run cleanly: " + "; ".join(problems[:5]))
         raw = json.loads(path.read_text(encoding="utf-8"))
         seen: dict = {}
+        n_before = len(changed)
         for cell, rc in zip(raw["cells"], ref.cells):
             if rc.role != "check":
                 continue
@@ -136,7 +140,7 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
                         continue
                 changed.append(f"{path.name}: {rc.exercise}")
                 cell["source"] = new.splitlines(keepends=True)
-        if changed and not check_only:
+        if len(changed) > n_before and not check_only:
             _write_nb(path, raw)
     return changed
 

@@ -178,6 +178,7 @@ def hidden_seed(secret: str, student: str, exercise_id: str) -> int:
 
 
 def load_references(reference_dir, only=None) -> list[Reference]:
+    """Parse the reference notebooks of a folder (optionally only some); GradingSetupError if none or broken."""
     ref_dir = Path(reference_dir)
     if not ref_dir.is_dir():
         raise GradingSetupError(f"reference folder {str(ref_dir)!r} does not exist")

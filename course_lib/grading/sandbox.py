@@ -3,8 +3,10 @@
 The grader executes a student's notebook through a :class:`KernelSession`: one IPython kernel (the
 current interpreter's ``ipykernel``) whose working directory is a throwaway copy of the submission.
 The grader talks to it over ZMQ's ``ipc`` transport (Unix socket files in a private folder), so the
-kernel needs no network and opens no TCP port.  Every verdict is made outside, from the messages
-of the execution that :meth:`KernelSession.run` sent (matched by parent message id).
+kernel needs no network.  (ipykernel's one TCP socket is its internal pipe for the output of forked
+subprocesses, listening on loopback: with the sandbox, the kernel's own loopback.)  A cell's
+status and outputs are what the kernel sent for that execution (matched by parent message id);
+code running in the kernel can forge them, so verdicts must rest on checks made outside.
 
 With ``sandbox=True`` (Linux) the kernel runs under bubblewrap with new user, network, PID, IPC and
 UTS namespaces, no capabilities, a fresh ``/dev``, ``/proc`` and a private ``/tmp`` (tmpfs, also
@@ -15,13 +17,13 @@ inside.  The numba cache is copied into the private ``/tmp`` at start (numba onl
 folder it can write to), so the shared cache stays read-only and a kernel cannot poison it.
 
 The memory limit is ``RLIMIT_AS`` (address space, hard limit, set before the kernel starts); the
-kernel with numpy, numba and ``course_lib.dynamics_fast`` loaded uses well under 1 GB of it.
+kernel with numpy, numba and ``course_lib.dynamics_fast`` compiled reserves about 1.2 GB of it.
+Disk use in ``workdir`` and the number of processes are not limited.
 With ``sandbox=False`` everything above holds except the namespaces and the hidden filesystem.
 """
 from __future__ import annotations
 
 import functools
-import json
 import os
 import shutil
 import signal
@@ -47,6 +49,7 @@ _ETC_FILES = ("ld.so.cache", "ld.so.conf", "ld.so.conf.d", "localtime", "timezon
 _PASS_ENV = ("PYTHONPATH", "LANG", "LC_ALL", "TZ", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
              "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 _PRIVATE_TMP = "/tmp"          # the sandbox's own tmpfs
+_TMPFS_BYTES = 2**30           # tmpfs pages are memory outside RLIMIT_AS: cap /tmp and /dev/shm
 # Runs as the first process (inside the sandbox when there is one): copy the numba cache to a
 # writable private folder, set the memory limit, then become the kernel.
 _LAUNCHER = (
@@ -102,7 +105,8 @@ def sandbox_status() -> tuple[bool, str]:
 def _namespace_args() -> list[str]:
     return ["--unshare-user-try", "--unshare-net", "--unshare-pid", "--unshare-ipc", "--unshare-uts",
             "--unshare-cgroup-try", "--die-with-parent", "--new-session", "--cap-drop", "ALL",
-            "--dev", "/dev", "--proc", "/proc", "--tmpfs", _PRIVATE_TMP]
+            "--dev", "/dev", "--proc", "/proc", "--size", str(_TMPFS_BYTES), "--tmpfs", _PRIVATE_TMP,
+            "--size", str(_TMPFS_BYTES), "--tmpfs", "/dev/shm"]
 
 
 def _system_binds() -> list[str]:
@@ -188,6 +192,17 @@ class KernelSession:
 
     Use as a context manager (``with KernelSession(d) as k: k.run("x = 1", 30)``); :meth:`shutdown`
     kills the kernel and everything it started and removes the throwaway folder.
+
+    * ``sandbox``: run under bubblewrap (start() raises RuntimeError with the reason when
+      :func:`sandbox_status` says it is unusable); ``False`` runs the kernel as a plain child.
+    * ``memory_limit``: bytes of address space (RLIMIT_AS, hard); 0 or None for none.
+    * ``readonly_paths``: folders the kernel may read (course_lib's package folder, the course's
+      data folder); the parent of a package folder (one with ``__init__.py``) goes on PYTHONPATH.
+    * ``env``: extra environment variables.  The kernel does not inherit the grader's environment,
+      only PYTHONPATH, locale, timezone and thread-count variables.
+    * ``numba_cache_dir``: a warm numba cache, copied at start into the kernel's private space.
+    * ``startup_timeout``, ``interrupt_grace``: seconds to wait for the first answer, and after
+      a timeout's SIGINT before the kernel is killed.
     """
 
     def __init__(self, workdir, *, sandbox: bool = True, memory_limit: int = 4 * 2**30,
@@ -203,6 +218,9 @@ class KernelSession:
             raise ValueError(f"KernelSession: numba_cache_dir {str(numba_cache_dir)!r} is not a folder")
         if memory_limit is not None and memory_limit < 0:
             raise ValueError(f"KernelSession: memory_limit must be >= 0 bytes, got {memory_limit}")
+        if not startup_timeout > 0 or not interrupt_grace >= 0:
+            raise ValueError(f"KernelSession: startup_timeout must be > 0 and interrupt_grace >= 0 s, "
+                             f"got {startup_timeout} and {interrupt_grace}")
         self.sandbox = sandbox
         self.memory_limit = int(memory_limit or 0)
         self.readonly_paths = tuple(os.path.realpath(p) for p in readonly_paths)
@@ -370,13 +388,14 @@ class KernelSession:
         if self._context is not None:
             self._context.destroy(linger=0)
             self._context = None
-        if self._proc is not None:
-            self._kill()
-            self._proc = None
-        self._kernel_pid = None
-        if self._area is not None:
-            shutil.rmtree(self._area, ignore_errors=True)
-            self._area = None
+        try:
+            if self._proc is not None:
+                self._kill()
+        finally:
+            self._proc = self._kernel_pid = None
+            if self._area is not None:
+                shutil.rmtree(self._area, ignore_errors=True)
+                self._area = None
 
     def _kill(self) -> None:
         proc = self._proc
@@ -403,10 +422,20 @@ class KernelSession:
         rc = self._proc.returncode
         if rc is None:
             return "kernel is not running"
-        return f"kernel died (killed by signal {-rc})" if rc < 0 else f"kernel died (exit code {rc})"
+        if self.sandbox and rc > 128:      # bubblewrap exits with 128 + the signal that killed its child
+            rc = 128 - rc
+        if rc < 0:
+            try:
+                name = signal.Signals(-rc).name
+            except ValueError:
+                name = "unknown"
+            return f"kernel died (killed by signal {-rc}, {name})"
+        return f"kernel died (exit code {rc})"
 
     def run(self, code: str, timeout: float) -> CellResult:
         """Execute code; wait for its reply up to timeout seconds, then interrupt, then kill."""
+        if not timeout > 0:
+            raise ValueError(f"KernelSession.run: timeout must be > 0 s, got {timeout}")
         t0 = time.monotonic()
         if not self.alive:
             return CellResult("died", reason="kernel is not running")

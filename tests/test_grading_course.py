@@ -1,0 +1,99 @@
+"""The grader on the course's own notebooks: one graded run per notebook per variant.
+
+* reference: the instructor notebooks as a submission pass every autograded exercise;
+* blank: the student release fails every exercise;
+* all-wrong: every exercise replaced by its typical wrong answer (the instructor's ``# WRONG`` cell)
+  fails, with a reason that does not contain the expected value.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from course_lib import grading
+from course_lib.grading import Grader
+from course_lib.grading.answers import decode
+from course_lib.grading.notebook import read_reference
+from course_lib.grading.sandbox import sandbox_status
+
+pytestmark = pytest.mark.slow
+
+NB_DIR = grading.notebook_dir()
+OK, WHY = sandbox_status()
+if not OK:
+    if os.environ.get("CI") == "true":
+        raise RuntimeError(f"CI=true but the grading sandbox is unusable: {WHY}")
+    pytest.skip(f"grading sandbox unusable here: {WHY}", allow_module_level=True)
+
+
+#: COURSE_TEST_NOTEBOOKS=03,04 limits the runs to those notebooks (for the edit-test loop only).
+ONLY = [p for p in os.environ.get("COURSE_TEST_NOTEBOOKS", "").split(",") if p]
+
+
+def _only(names):
+    return [n for n in names if not ONLY or any(n.startswith(p) for p in ONLY)]
+
+
+@pytest.fixture(scope="module")
+def grader(tmp_path_factory):
+    only = _only([p.name for p in NB_DIR.glob("*.ipynb")]) if ONLY else None
+    g = Grader(NB_DIR, only=only, secret="course-test", cache_dir=tmp_path_factory.mktemp("cache"), jobs=2,
+               cell_timeout=300, notebook_timeout=900)
+    g.prepare(["reference", "blank", "wrong"])
+    return g
+
+
+def _all_wrong(tmp_path):
+    out = tmp_path / "wrong"
+    out.mkdir()
+    covered = {}
+    for path in sorted(NB_DIR.glob("*.ipynb")):
+        ref = read_reference(path)
+        nb = json.loads(path.read_text(encoding="utf-8"))
+        by_id = {e.id: e for e in ref.exercises.values() if e.wrong}
+        for cell, rc in zip(nb["cells"], ref.cells):
+            if rc.role == "exercise" and rc.exercise in by_id:
+                cell["source"] = by_id[rc.exercise].wrong[0][1]
+                covered[rc.exercise] = by_id[rc.exercise].wrong[0][0]
+        (out / path.name).write_text(json.dumps(nb), encoding="utf-8")
+    return out, covered
+
+
+def _numbers(payload) -> list[str]:
+    kind, value = decode(payload["answer"])
+    if kind != "array":
+        return []
+    vals = [float(v) for v in np.ravel(value) if abs(v) > 1e-3 and abs(abs(v) - 1) > 1e-9 and abs(v) != 2.0]
+    return [f"{v:.4g}" for v in vals] + [f"{v:.3f}" for v in vals]
+
+
+def test_reference_passes_every_autograded_exercise(grader):
+    report = grader.grade(NB_DIR, "reference", prepared=True)
+    bad = [f"{e.notebook} {e.id}: {e.reason}" for e in report.exercises if e.result == "FAIL"]
+    assert not bad, report.table()
+    assert not any(nb.error for nb in report.notebooks), report.table()
+
+
+def test_blank_release_fails_every_exercise(grader, tmp_path):
+    grading.release(tmp_path / "blank", NB_DIR)
+    report = grader.grade(tmp_path / "blank", "blank", prepared=True)
+    passed = [f"{e.notebook} {e.id}" for e in report.exercises if e.result == "pass"]
+    assert not passed, report.table()
+    assert not any(nb.error for nb in report.notebooks), report.table()
+
+
+def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_path):
+    folder, covered = _all_wrong(tmp_path)
+    report = grader.grade(folder, "wrong", prepared=True)
+    by = {e.id: e for e in report.exercises}
+    for ex_id, mistake in covered.items():
+        e = by[ex_id]
+        assert e.result == "FAIL", f"{ex_id} ({mistake}) passed:\n{report.table()}"
+        assert e.reason, ex_id
+        text = e.reason + " " + e.hint
+        for payload in grader._expected[e.notebook]["visible"][ex_id]:
+            for number in _numbers(payload):
+                assert number not in text, f"{ex_id}: the message {text!r} reveals {number}"
