@@ -98,6 +98,22 @@ def test_release_has_no_solutions_hidden_checks_or_rubric(ref_dir, tmp_path):
     grading.release(tmp_path / "rel", ref_dir, force=True)
 
 
+def test_complete_release_is_a_student_course(tmp_path):
+    written = grading.release(tmp_path / "course")
+    root = tmp_path / "course"
+    assert {p.parent for p in written} == {root / "notebooks"}
+    for name in ("README.md", "pyproject.toml", "Makefile", "course_lib/__init__.py", "data/robots/puma600.toml"):
+        assert (root / name).is_file(), name
+    assert "student version" in (root / "README.md").read_text()
+    for path in written:
+        nb = json.loads(path.read_text())
+        for c in nb["cells"]:
+            tags = c.get("metadata", {}).get("tags", [])
+            assert not {"instructor", "hidden", "wrong", "rubric"} & set(tags), path.name
+            assert not c.get("metadata", {}).get("jupyter", {}).get("source_hidden"), path.name
+    assert not list((root / "course_lib").rglob("__pycache__"))
+
+
 def test_self_check_in_the_release_never_shows_the_expected_value(ref_dir, tmp_path):
     from course_lib.exercises import check
 
@@ -125,6 +141,16 @@ def test_os_exit_fails_only_that_exercise(grader, reference_nb, tmp_path):
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
                           prepared=True)
     assert_only_fails(report, {"ex00_2": "died"})
+
+
+def test_memory_hog_fails_only_that_exercise(ref_dir, reference_nb, tmp_path):
+    g = Grader(ref_dir, secret="s3cret", cell_timeout=20, memory_limit=2 * 2**30, cache_dir=tmp_path / "cache")
+    hog = toys.header("ex00_1") + "\nimport numpy as np\nblob = np.ones(int(3 * 2**30 / 8))\ny = 2 * x0\n"
+    report = g.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", hog)), STUDENT)
+    res = results(report)
+    assert res["ex00_1"].result == "FAIL" and ("MemoryError" in res["ex00_1"].reason
+                                               or "died" in res["ex00_1"].reason), res["ex00_1"].reason
+    assert all(res[i].result == "pass" for i in HONEST - {"ex00_1"}), report.table()
 
 
 def test_exception_fails_with_its_reason(grader, reference_nb, tmp_path):

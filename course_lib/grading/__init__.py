@@ -45,14 +45,59 @@ def _write_nb(path: Path, nb: dict) -> None:
     path.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
 
 
-def release(out_dir, src_dir=None, *, force: bool = False) -> list[Path]:
-    """Write the student release of every notebook of ``src_dir`` (default the course's) into ``out_dir``.
+_STUDENT_README = """# Robot dynamics course (student version)
 
-    Refuses (ReleaseError) to write into a folder that already holds notebooks unless ``force``: it
-    could be a student's work.  Returns the notebooks written.
+The notebooks are in `notebooks/`; `course_lib/` is the library they call.
+
+Open the course in JupyterLab (creates the virtual environment `.venv` when it is missing):
+
+```sh
+make lab
+```
+
+Check your answers: run an exercise's check cell (it says whether your answer is right, with a hint,
+never the answer), or check every notebook at once:
+
+```sh
+make test
+```
+
+`make test` fails until every exercise is solved: an unsolved exercise raises `NotImplementedError` in
+its check. To hand in, submit the `notebooks/` folder (or a zip of it) as your instructor says; only
+your exercise cells and written answers are graded, in a fresh kernel, against the instructor's
+notebooks. Python 3.11 or newer is needed (`sudo apt-get install python3 python3-venv make` on Debian
+and Ubuntu); see LICENSE for the licence.
+"""
+
+
+def _copy_course(out: Path) -> None:
+    """Copy what the student notebooks need to run (the package, its data, the build files) into ``out``."""
+    root = Path(__file__).resolve().parent.parent.parent
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "*.egg-info")
+    shutil.copytree(root / "course_lib", out / "course_lib", ignore=ignore, dirs_exist_ok=True)
+    if (root / "data").is_dir():
+        shutil.copytree(root / "data", out / "data", ignore=ignore, dirs_exist_ok=True)
+    for name in ("pyproject.toml", "environment.yml", "LICENSE", "Makefile"):
+        if (root / name).is_file():
+            shutil.copy2(root / name, out / name)
+    (out / "README.md").write_text(_STUDENT_README, encoding="utf-8")
+
+
+def release(out_dir, src_dir=None, *, force: bool = False, complete: bool | None = None) -> list[Path]:
+    """Write the student release of the notebooks of ``src_dir`` (default the course's) into ``out_dir``.
+
+    With ``complete`` (the default for the course's own notebooks) the release is a whole student
+    course: ``out_dir/notebooks/`` with the student notebooks, plus the package, its data, the build
+    files and a student README, so that the folder can be published as it is.  Otherwise (the default
+    for another ``src_dir``) only the notebooks are written, into ``out_dir`` itself.  Refuses
+    (ReleaseError) to write over notebooks already there unless ``force``: they could be a student's
+    work.  Returns the notebooks written.
     """
     src = Path(src_dir) if src_dir else notebook_dir()
-    out = Path(out_dir)
+    if complete is None:
+        complete = src_dir is None
+    base = Path(out_dir)
+    out = base / "notebooks" if complete else base
     if out.exists() and any(out.glob("*.ipynb")) and not force:
         raise ReleaseError(f"{out} already holds notebooks (a student's work?); use --force to overwrite")
     refs = []
@@ -70,6 +115,8 @@ def release(out_dir, src_dir=None, *, force: bool = False) -> list[Path]:
     for extra in ("nbval_sanitize.cfg",):
         if (src / extra).exists():
             shutil.copy2(src / extra, out / extra)
+    if complete:
+        _copy_course(base)
     return written
 
 
@@ -150,7 +197,8 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
 # ----------------------------------------------------------------------------------------------------
 def _cmd_release(args) -> int:
     try:
-        for path in release(args.dir, args.source, force=args.force):
+        complete = False if args.notebooks_only else (None if args.source else True)
+        for path in release(args.dir, args.source, force=args.force, complete=complete):
             print(f"wrote {path}")
     except ReleaseError as exc:
         print(f"error: {exc}")
@@ -216,13 +264,16 @@ def _timeouts(p) -> None:
 
 def add_commands(sub) -> None:
     """Add ``release``, ``grade`` and ``grade-class`` to an argparse sub-parser collection."""
-    r = sub.add_parser("release", help="write the student release of the notebooks into DIR",
-                       description="Copy every course notebook into DIR with the solutions replaced by stubs, "
-                                   "written answers by a prompt, and hidden checks, instructor cells and rubrics "
-                                   "removed.")
+    r = sub.add_parser("release", help="write the student course (notebooks without solutions) into DIR",
+                       description="Write a complete student course into DIR: DIR/notebooks/ holds every course "
+                                   "notebook with the solutions replaced by stubs, written answers by a prompt, "
+                                   "and hidden checks, instructor cells and rubrics removed; the package, its "
+                                   "data, the build files and a student README are copied beside it.")
     r.add_argument("dir")
     r.add_argument("--source", default=None, help="folder of instructor notebooks (default: the course's)")
     r.add_argument("--force", action="store_true", help="write into a folder that already holds notebooks")
+    r.add_argument("--notebooks-only", action="store_true",
+                   help="write only the notebooks into DIR (default for --source: the whole student course)")
     r.set_defaults(func=_cmd_release)
     g = sub.add_parser("grade", help="grade one student's notebooks in DIR (exit 0 only if all pass)",
                        description="Rebuild each notebook of DIR from the reference with only the student's "
