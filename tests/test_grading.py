@@ -335,6 +335,15 @@ def test_grader_cannot_run_exits_2(tmp_path, capsys):
     assert grading.main(args) == 2
     assert "no reference notebooks" in capsys.readouterr().out
     assert grading.main(["grade", str(tmp_path / "student"), "--reference", str(tmp_path / "nowhere")]) == 2
+    capsys.readouterr()
+
+
+def test_an_empty_submission_is_an_error_for_grade_but_zero_in_a_class(grader, tmp_path):
+    (tmp_path / "nothing").mkdir()
+    with pytest.raises(GradingSetupError, match="no notebooks"):
+        grader.grade(tmp_path / "nothing", STUDENT, prepared=True)
+    report = grader.grade(tmp_path / "nothing", STUDENT, prepared=True, allow_empty=True)
+    assert report.points == 0 and all(e.reason == "notebook missing" for e in report.exercises if e.result == "FAIL")
 
 
 def test_unusable_sandbox_refuses_without_flag(ref_dir, tmp_path, monkeypatch):

@@ -203,7 +203,7 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
                 folder = src
                 if src.is_file():
                     folder = safe_extract(src, Path(tmp) / sid)
-                report = grader.grade(folder, sid, prepared=True)
+                report = grader.grade(folder, sid, prepared=True, allow_empty=True)
             (state_dir / f"{sid}.json").write_text(json.dumps({"signature": sig, "report": report.to_json()}))
             return report
 

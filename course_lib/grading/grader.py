@@ -480,11 +480,21 @@ class Grader:
                     return False, why
         return True, ""
 
-    def grade(self, student_dir, student: str | None = None, *, prepared: bool = False) -> StudentReport:
+    def grade(self, student_dir, student: str | None = None, *, prepared: bool = False,
+              allow_empty: bool = False) -> StudentReport:
+        """Grade one student's folder (its notebooks, or those of its ``notebooks/`` subfolder).
+
+        GradingSetupError if the folder does not exist, or holds no notebook at all unless
+        ``allow_empty`` (a class's student who handed in nothing is graded zero, not an error).
+        """
         student_dir = Path(student_dir)
         student = student or student_dir.name
         if not student_dir.is_dir():
             raise GradingSetupError(f"submission folder {str(student_dir)!r} does not exist")
+        if not any(student_dir.glob("*.ipynb")) and any((student_dir / "notebooks").glob("*.ipynb")):
+            student_dir = student_dir / "notebooks"          # a whole student course was handed in
+        if not any(student_dir.glob("*.ipynb")) and not allow_empty:
+            raise GradingSetupError(f"no notebooks (*.ipynb) in {str(student_dir)!r}")
         names = {r.name for r in self.references}
         found = sorted(p.name for p in student_dir.glob("*.ipynb"))
         if not prepared:
