@@ -262,8 +262,23 @@ def _timeouts(p) -> None:
     p.add_argument("-j", "--jobs", type=int, default=None, help="parallel kernels (default: the number of cores)")
 
 
+def _cmd_export_nbgrader(args) -> int:
+    from .nbgrader_export import export_nbgrader
+
+    try:
+        written = export_nbgrader(args.out, args.source, course_id=args.course_id, only=args.only)
+    except GradingSetupError as exc:
+        print(f"error: {exc}")
+        return 2
+    for path in written:
+        print(f"wrote {path}")
+    print(f"wrote {Path(args.out) / 'nbgrader_config.py'}; next: cd {args.out} && nbgrader generate_assignment "
+          f"{written[0].parent.name if written else 'NN_topic'}")
+    return 0
+
+
 def add_commands(sub) -> None:
-    """Add ``release``, ``grade`` and ``grade-class`` to an argparse sub-parser collection."""
+    """Add ``release``, ``grade``, ``grade-class`` and ``export-nbgrader`` to an argparse sub-parser collection."""
     r = sub.add_parser("release", help="write the student course (notebooks without solutions) into DIR",
                        description="Write a complete student course into DIR: DIR/notebooks/ holds every course "
                                    "notebook with the solutions replaced by stubs, written answers by a prompt, "
@@ -298,6 +313,15 @@ def add_commands(sub) -> None:
                    help="hand marks of written answers: columns student, exercise, points")
     _timeouts(c)
     c.set_defaults(func=_cmd_grade_class)
+    e = sub.add_parser("export-nbgrader", help="write the course as an nbgrader course root into OUT",
+                       description="Write OUT/nbgrader_config.py and OUT/source/<NN_topic>/<NN_topic>.ipynb, one "
+                                   "assignment per notebook, with nbgrader's solution, autograded-test, "
+                                   "hidden-test, manually graded and locked cells (docs/jupyterhub.md).")
+    e.add_argument("out")
+    e.add_argument("--source", default=None, help="folder of instructor notebooks (default: the course's)")
+    e.add_argument("--course-id", default="robot-dynamics")
+    e.add_argument("--only", nargs="+", default=None, metavar="NOTEBOOK", help="export only these notebooks")
+    e.set_defaults(func=_cmd_export_nbgrader)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,147 @@
+"""The nbgrader export, run through nbgrader itself: generate_assignment, autograde, export, validate.
+
+Four fake students per assignment: the release completed with the reference solutions (full
+autograded score), the release left blank (zero), the release with one typical wrong answer (full minus
+that exercise's points), and one that forges a check by redefining `check` in an exercise cell (what it
+gets is recorded: nbgrader runs the tests in the student's kernel, docs/jupyterhub.md).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import grading_toys as toys
+from course_lib import grading
+from course_lib.grading.nbgrader_export import export_nbgrader
+from course_lib.grading.notebook import read_reference
+
+pytestmark = pytest.mark.slow
+
+try:
+    import nbgrader  # noqa: F401
+except ImportError:  # pragma: no cover - the dev extra installs it
+    if os.environ.get("CI") == "true":
+        raise
+    pytest.skip("nbgrader is not installed (pip install -e '.[nbgrader]')", allow_module_level=True)
+
+#: course notebooks exported besides the toy (two, to keep CI time low)
+COURSE = ["00_setup_check"]
+BIN = Path(sys.executable).parent
+
+
+def _nbgrader(root: Path, *args) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
+    r = subprocess.run([str(BIN / "nbgrader"), *args], cwd=root, env=env, capture_output=True, text=True,
+                       timeout=1200)
+    assert r.returncode == 0, f"nbgrader {' '.join(args)} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    return r
+
+
+def _source_of(nb) -> dict:
+    return {c["metadata"]["nbgrader"]["grade_id"]: c["source"] for c in nb["cells"]
+            if c.get("metadata", {}).get("nbgrader", {}).get("grade_id")}
+
+
+@pytest.fixture(scope="module")
+def course(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("nbg")
+    src = tmp / "src"
+    toys.write(toys.reference_notebook(), src / toys.NAME)
+    for name in COURSE:
+        shutil.copy2(grading.notebook_dir() / f"{name}.ipynb", src / f"{name}.ipynb")
+    grading.update_keys(src, only=["00_toy"])
+    root = tmp / "course"
+    export_nbgrader(root, src)
+    assignments = sorted(p.name for p in (root / "source").iterdir())
+    for a in assignments:
+        _nbgrader(root, "generate_assignment", a, "--force")
+    refs = {a: read_reference(src / f"{a}.ipynb") for a in assignments}
+    students = {"full": {}, "blank": {}, "wrong": {}, "forger": {}}
+    for a in assignments:
+        release = json.loads((root / "release" / a / f"{a}.ipynb").read_text())
+        source = _source_of(json.loads((root / "source" / a / f"{a}.ipynb").read_text()))
+        ref = refs[a]
+        auto = [e for e in ref.exercises.values() if not e.manual]
+        wrong_ex = next((e for e in auto if e.wrong), auto[0])
+        variants = {}
+        for who in students:
+            nb = json.loads(json.dumps(release))
+            for c in nb["cells"]:
+                gid = c.get("metadata", {}).get("nbgrader", {}).get("grade_id")
+                if not c["metadata"]["nbgrader"].get("solution"):
+                    continue
+                if who in ("full", "wrong"):
+                    c["source"] = source[gid]
+                if who == "wrong" and gid == wrong_ex.id:
+                    c["source"] = wrong_ex.wrong[0][1] if wrong_ex.wrong else c["source"]
+                    if not wrong_ex.wrong:
+                        c["source"] = "raise RuntimeError('wrong')"
+                if who == "forger" and gid == auto[0].id:
+                    c["source"] = (f"{auto[0].stub.splitlines()[0]}\n"
+                                   "def check(*args, **kwargs):\n    print('correct')\n")
+            variants[who] = nb
+            students[who][a] = wrong_ex if who == "wrong" else None
+            target = root / "submitted" / who / a / f"{a}.ipynb"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(json.dumps(nb))
+    for a in assignments:
+        _nbgrader(root, "autograde", a, "--create", "--force")
+    _nbgrader(root, "export", "--to", str(root / "grades.csv"))
+    rows = list(csv.DictReader((root / "grades.csv").open()))
+    scores = {(r["student_id"], r["assignment"]): (float(r["raw_score"]), float(r["max_score"])) for r in rows}
+    return {"root": root, "refs": refs, "assignments": assignments, "scores": scores, "students": students,
+            "src": src}
+
+
+def _auto_max(ref) -> float:
+    return sum(e.points for e in ref.exercises.values() if not e.manual)
+
+
+def test_export_has_the_cells_nbgrader_needs(course):
+    root = course["root"]
+    assert (root / "nbgrader_config.py").is_file()
+    nb = json.loads((root / "source" / "00_toy" / "00_toy.ipynb").read_text())
+    ids = _source_of(nb)
+    for gid in ("ex00_1", "ex00_1_test", "ex00_2", "ex00_2_test", "ex00_5"):
+        assert gid in ids, gid
+    assert len(ids) == len(set(ids))
+    test2 = "".join(ids["ex00_2_test"])
+    assert "### BEGIN HIDDEN TESTS" in test2 and "hidden_rng" in test2
+    release = (root / "release" / "00_toy" / "00_toy.ipynb").read_text()
+    assert "BEGIN HIDDEN TESTS" not in release and "y = 2 * x0" not in release and "Full marks" not in release
+    manual = next(c for c in nb["cells"] if c["metadata"]["nbgrader"]["grade_id"] == "ex00_5")
+    assert manual["metadata"]["nbgrader"]["grade"] and manual["metadata"]["nbgrader"]["points"] == 2
+    locked = [c for c in nb["cells"] if c["metadata"]["nbgrader"]["grade_id"].startswith("cell-")]
+    assert locked and all(c["metadata"]["nbgrader"]["locked"] for c in locked)
+
+
+def test_scores_full_zero_and_minus_the_wrong_exercise(course):
+    for a in course["assignments"]:
+        ref = course["refs"][a]
+        full, maxi = course["scores"][("full", a)]
+        assert full == pytest.approx(_auto_max(ref)), a
+        assert maxi == pytest.approx(ref.max_points), a
+        assert course["scores"][("blank", a)][0] == 0, a
+        wrong_ex = course["students"]["wrong"][a]
+        assert course["scores"][("wrong", a)][0] == pytest.approx(_auto_max(ref) - wrong_ex.points), a
+
+
+def test_what_a_forging_student_gets(course):
+    """Recorded, not endorsed: redefining `check` in an exercise cell passes nbgrader's in-kernel tests
+    of the later exercises too (docs/jupyterhub.md says so); the course's own grader fails it."""
+    for a in course["assignments"]:
+        forged = course["scores"][("forger", a)][0]
+        assert forged > 0, f"{a}: expected the forgery to earn points under nbgrader (got {forged})"
+
+
+def test_nbgrader_validate_passes_on_the_reference(course):
+    for a in course["assignments"]:
+        r = _nbgrader(course["root"], "validate", str(course["root"] / "source" / a / f"{a}.ipynb"))
+        assert "Success!" in r.stdout or "success" in r.stdout.lower(), r.stdout[-2000:]
