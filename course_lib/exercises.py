@@ -88,9 +88,8 @@ MD_BEGIN_SOLUTION = "<!-- BEGIN SOLUTION -->"
 MD_END_SOLUTION = "<!-- END SOLUTION -->"
 MD_ANSWER_STUB = "_Write your answer here._"
 
-_KEY_PREFIX = "ck1:"
-_KEY_ITERATIONS = 200_000
-_FRACTION_STEPS = 1000
+_KEY_PREFIX = "ck2:"
+_KEY_ITERATIONS = 600_000
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -292,27 +291,35 @@ def _describe_shape(shape) -> str:
 # ----------------------------------------------------------------------------------------------------
 # Keys: a one-way fingerprint of the expected value
 # ----------------------------------------------------------------------------------------------------
-def _sympy_point_values(exercise_id: str, names) -> dict:
-    """Deterministic evaluation points in [0.5, 1.5] for the symbols of a symbolic answer, per exercise."""
-    out = {}
-    for name in sorted(names):
-        h = hashlib.sha256(f"course_lib-point:{exercise_id}:{name}".encode()).digest()
-        out[name] = 0.5 + int.from_bytes(h[:6], "big") / 2**48
-    return out
+def _sympy_points(exercise_id: str, symbols) -> list[dict]:
+    """Three deterministic evaluation points for a symbolic answer, per exercise: magnitudes in [0.3, 2.3],
+    either sign unless the symbol is declared nonnegative (so |v| and v, or sqrt(1 - cos^2) and sin, differ)."""
+    points = []
+    for k in range(3):
+        point = {}
+        for s in sorted(symbols, key=lambda s: s.name):
+            h = hashlib.sha256(f"course_lib-point:{exercise_id}:{s.name}:{k}".encode()).digest()
+            v = 0.3 + 2.0 * int.from_bytes(h[:6], "big") / 2**48
+            if not (s.is_nonnegative or s.is_positive) and h[6] & 1:
+                v = -v
+            point[s] = v
+        points.append(point)
+    return points
 
 
 def _numeric_of(exercise_id: str, value):
-    """The numeric array a key fingerprints: numbers as they are, sympy evaluated at fixed points."""
+    """The numeric array a key fingerprints: numbers as they are, sympy evaluated at three fixed points."""
     if _is_sympy(value):
         import sympy
 
-        expr = sympy.ImmutableMatrix(value) if isinstance(value, sympy.MatrixBase) else sympy.sympify(value)
-        pts = _sympy_point_values(exercise_id, {s.name for s in expr.free_symbols})
-        sub = {s: sympy.Float(pts[s.name], 30) for s in expr.free_symbols}
-        ev = expr.xreplace(sub).evalf(30)
         try:
-            return np.array(ev.tolist() if isinstance(ev, sympy.MatrixBase) else ev, dtype=float), "sympy"
-        except (TypeError, ValueError):
+            expr = sympy.ImmutableMatrix(value) if isinstance(value, sympy.MatrixBase) else sympy.sympify(value)
+            evals = []
+            for point in _sympy_points(exercise_id, expr.free_symbols):
+                ev = expr.xreplace({s: sympy.Float(v, 30) for s, v in point.items()}).evalf(30)
+                evals.append(np.array(ev.tolist() if isinstance(ev, sympy.MatrixBase) else ev, dtype=float))
+            return np.array(evals), "sympy"
+        except (TypeError, ValueError, AttributeError, OverflowError):
             return None, "sympy"
     enc = encode_answer(value)
     if enc["t"] == "bool":
@@ -322,13 +329,22 @@ def _numeric_of(exercise_id: str, value):
     return None, enc["t"]
 
 
-def _cells(values: np.ndarray, steps: np.ndarray, fractions: np.ndarray) -> list:
+def _steps(exponents: np.ndarray, rtol: float, atol: float) -> np.ndarray:
+    """Grid steps: atol + rtol 2**e, e the binary exponent of the expected entry (so never wider than the
+    tolerance, and revealing only the exponent); never narrower than float64 resolves reliably there."""
+    scale = np.where(exponents > -1075, np.exp2(exponents.astype(float)), 0.0)
+    steps = atol + rtol * scale
+    return np.maximum(steps, np.where(steps > 0, 1e-12 * scale, 0.0))
+
+
+def _cells(values: np.ndarray, steps: np.ndarray, grids) -> list:
+    """Each entry's cell on its grid: grid 0 has cells [k s, (k+1) s), grid 1 is shifted by s/2."""
     out = []
-    for v, s, f in zip(values.ravel(), steps.ravel(), fractions.ravel()):
+    for v, s, g in zip(values.ravel(), steps.ravel(), grids):
         if s == 0.0:
             out.append(repr(float(v) + 0.0))
         else:
-            out.append(str(math.floor(float(v) / s - f)))
+            out.append(str(math.floor(float(v) / s - 0.5 * int(g))))
     return out
 
 
@@ -337,20 +353,17 @@ def _digest(exercise_id: str, kind: str, shape, cells) -> str:
     return hashlib.pbkdf2_hmac("sha256", payload, f"course_lib-key:{exercise_id}".encode(), _KEY_ITERATIONS)[:16].hex()
 
 
-def _steps(exponents: np.ndarray, rtol: float, atol: float) -> np.ndarray:
-    """Rounding-cell widths: 2 (atol + rtol 2**e), e the binary exponent of the expected entry (so at most
-    the tolerance band, and revealing only the exponent); never narrower than float64 resolves there."""
-    scale = np.where(exponents > -1075, np.exp2(exponents.astype(float)), 0.0)
-    steps = 2.0 * (atol + rtol * scale)
-    return np.maximum(steps, np.where(steps > 0, 1e-13 * scale, 0.0))
-
-
 def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e-12) -> str:
     """The key of an expected answer, for :func:`check`; made by the course's key update from a trusted run.
 
+    Each entry x is placed on one of two fixed grids of step s = atol + rtol 2**e (e its binary
+    exponent), the one on which x lies at least s/4 from a cell boundary; the key holds the shape, the
+    exponents, that one bit per entry, and a slow salted hash of the cells.  An answer within s/4 of x
+    in every entry always matches; one that matches is within s (so within the tolerance) of x.
+
     Examples
     --------
-    >>> make_key("ex00_1", True).startswith("ck1:")
+    >>> make_key("ex00_1", True).startswith(_KEY_PREFIX)
     True
     """
     _validate_id(exercise_id)
@@ -365,11 +378,10 @@ def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e
             raise ValueError(f"make_key({exercise_id!r}): the expected value is not finite")
         expo = np.where(values != 0, np.floor(np.log2(np.abs(np.where(values != 0, values, 1.0)))), -2000)
         steps = _steps(expo, rtol, atol)
-        frac = np.where(steps > 0, np.mod(values / np.where(steps > 0, steps, 1.0) - 0.5, 1.0), 0.0)
-        frac_q = np.round(frac * _FRACTION_STEPS) % _FRACTION_STEPS
-        meta.update(s=list(values.shape), e=[int(max(e, -32768)) for e in expo.ravel()],
-                    f=[int(q) for q in frac_q.ravel()])
-        meta["h"] = _digest(exercise_id, kind, values.shape, _cells(values, steps, frac_q / _FRACTION_STEPS))
+        pos = np.where(steps > 0, np.mod(values / np.where(steps > 0, steps, 1.0), 1.0), 0.5)
+        grids = ["0" if 0.25 <= p < 0.75 else "1" for p in pos.ravel()]
+        meta.update(s=list(values.shape), e=[int(max(e, -32768)) for e in expo.ravel()], g="".join(grids))
+        meta["h"] = _digest(exercise_id, kind, values.shape, _cells(values, steps, grids))
     packed = json.dumps(meta, separators=(",", ":")).encode()
     return _KEY_PREFIX + base64.urlsafe_b64encode(packed).decode().rstrip("=")
 
@@ -412,6 +424,9 @@ def _self_check(exercise_id: str, answer, key: str, hint: str) -> None:
                            f"got {type(answer).__name__}.", hint)
     shape = tuple(meta["s"])
     if values.shape != shape:
+        if kind == "sympy":
+            _fail(exercise_id, f"wrong shape: expected {_describe_shape(shape[1:])}, got "
+                               f"{_describe_shape(values.shape[1:])}.", hint)
         _fail(exercise_id, f"wrong shape: expected {_describe_shape(shape)}, got {_describe_shape(values.shape)}.", hint)
     bad = ~np.isfinite(values)
     if bad.any():
@@ -419,9 +434,8 @@ def _self_check(exercise_id: str, answer, key: str, hint: str) -> None:
         where = f" at index {index}" if values.ndim else ""
         _fail(exercise_id, f"the answer is not finite (nan or inf){where}.", hint)
     expo = np.array(meta["e"], dtype=float).reshape(shape)
-    frac = np.array(meta["f"], dtype=float).reshape(shape) / _FRACTION_STEPS
     steps = _steps(expo, meta["r"], meta["a"])
-    if _digest(exercise_id, kind, shape, _cells(values, steps, frac)) != meta["h"]:
+    if _digest(exercise_id, kind, shape, _cells(values, steps, meta["g"])) != meta["h"]:
         _fail(exercise_id, "not correct yet (the shape is right, the value is not).", hint)
 
 

@@ -230,7 +230,7 @@ def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, referen
                           prepared=True)
     assert_only_fails(report, {"ex00_2": "hidden inputs"})
     seed = results(report)["ex00_2"].seed
-    assert seed == grading.hidden_seed("s3cret", STUDENT, "ex00_2") != grading.hidden_seed("s3cret", "bob", "ex00_2")
+    assert seed == grading.hidden_seed("s3cret", STUDENT, "ex00_2", cheat) != grading.hidden_seed("s3cret", "bob", "ex00_2", cheat)
     assert f"seed: {seed}" in report.feedback()
 
 
@@ -262,6 +262,57 @@ def test_the_typical_wrong_answer_fails_without_revealing(grader, reference_nb, 
     assert_only_fails(report, {"ex00_6": "wrong value"})
     e = results(report)["ex00_6"]
     assert "19.6" not in e.reason + e.hint and "-19" not in e.reason
+
+
+# ---- found by trying to break it ----------------------------------------------------------------------
+def test_a_symlink_to_the_reference_is_refused(grader, ref_dir, tmp_path):
+    d = tmp_path / STUDENT
+    d.mkdir()
+    (d / toys.NAME).symlink_to(ref_dir / toys.NAME)
+    report = grader.grade(d, STUDENT, prepared=True)
+    assert not any(e.result == "pass" for e in report.exercises), report.table()
+    assert "symbolic link" in report.notebooks[0].error
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notebooks").symlink_to(ref_dir)
+    with pytest.raises(GradingSetupError):
+        grader.grade(tmp_path / "other", STUDENT, prepared=True)
+
+
+def test_hidden_check_errors_do_not_show_the_hidden_inputs(grader, reference_nb, tmp_path):
+    leak = (toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    v = [float(x) for x in v]\n"
+            "    if v == [1.0, 2.0]:\n        return np.array([1.0, 4.0])\n    raise ValueError(repr(v))\n")
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", leak)), STUDENT,
+                          prepared=True)
+    reason = results(report)["ex00_2"].reason
+    assert results(report)["ex00_2"].result == "FAIL" and "ValueError" in reason and "[" not in reason, reason
+    changed = leak.replace("raise ValueError", "raise KeyError")
+    assert grading.hidden_seed("s3cret", STUDENT, "ex00_2", leak) != grading.hidden_seed("s3cret", STUDENT, "ex00_2", changed)
+
+
+@pytest.mark.parametrize("answer", ["K = sp.Tuple(m * v**2 / 2)", "K = sp.exp(sp.exp(sp.exp(sp.exp(100 * m))))",
+                                    "K = m * v * sp.Abs(v) / 2"])
+def test_odd_symbolic_answers_fail_cleanly(grader, reference_nb, tmp_path, answer):
+    src = toys.header("ex00_4") + f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{answer}\n"
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_4", src)), STUDENT,
+                          prepared=True)
+    assert results(report)["ex00_4"].result == "FAIL", report.table()
+    assert all(results(report)[i].result == "pass" for i in HONEST - {"ex00_4"}), report.table()
+
+
+def test_a_corrupt_zip_fails_only_its_student(ref_dir, reference_nb, tmp_path):
+    klass = tmp_path / "class"
+    toys.write(reference_nb, klass / "alice" / toys.NAME)
+    good = tmp_path / "g.zip"
+    with zipfile.ZipFile(good, "w") as z:
+        z.writestr(f"zed/{toys.NAME}", json.dumps(reference_nb))
+    raw = bytearray(good.read_bytes())
+    raw[60] ^= 0xFF
+    (klass / "zed.zip").write_bytes(bytes(raw))
+    (klass / "mallory").symlink_to(klass / "alice")
+    res = grading.classroom.grade_class(klass, tmp_path / "b.csv", reference_dir=ref_dir, secret="s3cret",
+                                        cache_dir=tmp_path / "cache")
+    assert res.reports["alice"].passed
+    assert "zed" in res.failed and "mallory" in res.failed and "symbolic link" in res.failed["mallory"]
 
 
 # ---- answers as data ---------------------------------------------------------------------------------
@@ -401,7 +452,8 @@ def test_a_class_of_three(ref_dir, reference_nb, tmp_path):
     fb = (result.feedback_dir / "carol.md").read_text()
     assert "ex00_1" in fb and "blocked" in fb
     assert "Because the mass" in (result.feedback_dir / "alice.md").read_text()
-    assert "Full marks" in (result.feedback_dir / "_written_answers.md").read_text()
+    assert "Full marks" in grading.classroom.summary_path(book).read_text()
+    assert not list(result.feedback_dir.glob("_*"))
     again = grading.classroom.grade_class(klass, book, reference_dir=ref_dir, jobs=2, manual=marks,
                                           secret="s3cret", cache_dir=tmp_path / "cache")
     assert sorted(again.reused) == ["alice", "bob", "carol"]                          # resumed

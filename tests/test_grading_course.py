@@ -42,7 +42,6 @@ def grader(tmp_path_factory):
     only = _only([p.name for p in NB_DIR.glob("*.ipynb")]) if ONLY else None
     g = Grader(NB_DIR, only=only, secret="course-test", cache_dir=tmp_path_factory.mktemp("cache"), jobs=2,
                cell_timeout=300, notebook_timeout=900)
-    g.prepare(["reference", "blank", "wrong"])
     return g
 
 
@@ -51,6 +50,8 @@ def _all_wrong(tmp_path):
     out.mkdir()
     covered = {}
     for path in sorted(NB_DIR.glob("*.ipynb")):
+        if ONLY and not _only([path.name]):
+            continue
         ref = read_reference(path)
         nb = json.loads(path.read_text(encoding="utf-8"))
         by_id = {e.id: e for e in ref.exercises.values() if e.wrong}

@@ -173,7 +173,7 @@ def test_exercise_format(path):
         assert re.search(rf"\bcheck\(\s*\"{exercise.id}\"", check_src), (
             f"{where}: the check cell must call check(\"{exercise.id}\", answer, key=...)"
         )
-        assert re.search(r'key="ck1:[A-Za-z0-9_\-]+"', check_src), (
+        assert re.search(r'key="ck2:[A-Za-z0-9_\-]+"', check_src), (
             f"{where}: the check cell needs its key: run `python -m course_lib regenerate keys`"
         )
         assert "reveal=True" not in check_src and "course_lib." not in check_src, (

@@ -127,7 +127,7 @@ def grade(student_dir, reference_dir=None, **kwargs) -> StudentReport:
     return grader.grade(student_dir, student)
 
 
-_KEY_ARG_RE = re.compile(r"key\s*=\s*(\"ck1:[A-Za-z0-9_\-]*\"|'ck1:[A-Za-z0-9_\-]*'|None)")
+_KEY_ARG_RE = re.compile(r"key\s*=\s*(\"ck\d:[A-Za-z0-9_\-]*\"|'ck\d:[A-Za-z0-9_\-]*'|None)")
 
 
 def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False, only=None) -> list[str]:
@@ -180,11 +180,8 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
             new = _KEY_ARG_RE.sub(f'key="{key}"', src_text)
             if new != src_text:
                 old_key = matches[0].strip("\"'")
-                if old_key != "None":
-                    # the same answer gives the same key unless it moved across a rounding cell
-                    from ..exercises import _read_key
-                    if _read_key(rc.exercise, old_key) == _read_key(rc.exercise, key):
-                        continue
+                if old_key == key:
+                    continue
                 changed.append(f"{path.name}: {rc.exercise}")
                 cell["source"] = new.splitlines(keepends=True)
         if len(changed) > n_before and not check_only:

@@ -19,6 +19,8 @@ _MAX_SREPR = 200_000
 _MAX_NODES = 20_000
 _MAX_INT = 10**12
 _MAX_POW = 64
+_MAX_BITS = 4096
+_MAX_DEPTH = 200
 
 
 class AnswerError(ValueError):
@@ -44,19 +46,25 @@ def decode(payload) -> tuple[str, object]:
     if t == "array":
         shape, data = payload.get("shape"), payload.get("data")
         if (not isinstance(shape, list) or len(shape) > 8
-                or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s for s in shape)):
+                or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= 1_000_000 for s in shape)):
             raise AnswerError("malformed array shape")
         n = math.prod(shape) if shape else 1
         if not isinstance(data, list) or len(data) != n or n > 1_000_000:
             raise AnswerError("array data does not match its shape")
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in data):
+        if not all(isinstance(x, float) or (isinstance(x, int) and not isinstance(x, bool) and abs(x) < 2**1000)
+                   for x in data):
             raise AnswerError("array data holds non-numbers")
         return "array", np.array(data, dtype=float).reshape(shape)
     if t == "sympy":
         text = payload.get("srepr")
         if not isinstance(text, str):
             raise AnswerError("malformed symbolic hand-over")
-        return "sympy", parse_sympy(text)
+        import sympy
+
+        value = parse_sympy(text)
+        if not isinstance(value, (sympy.Expr, sympy.MatrixBase)):
+            raise AnswerError("symbolic answer: not an expression or a matrix")
+        return "sympy", value
     if t == "other":
         why = payload.get("why", "")
         typ = payload.get("type", "")
@@ -105,14 +113,20 @@ def parse_sympy(text: str):
         raise AnswerError(f"symbolic answer too long ({len(text)} characters)")
     try:
         tree = ast.parse(text, mode="eval")
-    except SyntaxError:
+    except (SyntaxError, RecursionError, MemoryError, ValueError):
         raise AnswerError("symbolic answer: not a sympy srepr") from None
-    nodes = sum(1 for _ in ast.walk(tree))
+    try:
+        nodes = sum(1 for _ in ast.walk(tree))
+    except RecursionError:
+        raise AnswerError("symbolic answer nested too deeply") from None
     if nodes > _MAX_NODES:
         raise AnswerError(f"symbolic answer too large ({nodes} nodes)")
     allowed = _whitelist()
+    allowed.pop("Tuple")
 
-    def build(node):
+    def build(node, depth=0):
+        if depth > _MAX_DEPTH:
+            raise AnswerError("symbolic answer nested too deeply")
         if isinstance(node, ast.Constant):
             v = node.value
             if isinstance(v, bool) or v is None:
@@ -125,14 +139,14 @@ def parse_sympy(text: str):
                 return v
             raise AnswerError("symbolic answer: an unsupported constant")
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) and isinstance(node.operand, ast.Constant):
-            return -build(node.operand)
+            return -build(node.operand, depth + 1)
         if isinstance(node, (ast.List, ast.Tuple)):
-            return [build(e) for e in node.elts]
+            return [build(e, depth + 1) for e in node.elts]
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
             name = node.func.id
             if name not in allowed:
                 raise AnswerError(f"symbolic answer: {name!r} is not allowed")
-            args = [build(a) for a in node.args]
+            args = [build(a, depth + 1) for a in node.args]
             kwargs = {}
             for kw in node.keywords:
                 if name == "Symbol" and kw.arg in _SYMBOL_KW and isinstance(kw.value, ast.Constant) \
@@ -155,15 +169,32 @@ def parse_sympy(text: str):
 
                 if isinstance(exp, sympy.Integer) and abs(int(exp)) > _MAX_POW:
                     raise AnswerError("symbolic answer: a power too large")
+                if isinstance(base, sympy.Rational) and isinstance(exp, sympy.Integer):
+                    bits = max(abs(base.p).bit_length(), abs(base.q).bit_length())
+                    if bits * abs(int(exp)) > _MAX_BITS:
+                        raise AnswerError("symbolic answer: a number too large")
             try:
-                return allowed[name](*args, **kwargs)
+                built = allowed[name](*args, **kwargs)
             except AnswerError:
                 raise
             except Exception as exc:  # noqa: BLE001 - a malformed tree is the student's, report it
                 raise AnswerError(f"symbolic answer: cannot build {name}: {type(exc).__name__}") from None
+            if isinstance(built, _sympy().Rational) and max(abs(built.p).bit_length(),
+                                                          abs(built.q).bit_length()) > _MAX_BITS:
+                raise AnswerError("symbolic answer: a number too large")
+            return built
         raise AnswerError(f"symbolic answer: {type(node).__name__} nodes are not allowed")
 
-    return build(tree.body)
+    try:
+        return build(tree.body)
+    except RecursionError:
+        raise AnswerError("symbolic answer nested too deeply") from None
+
+
+def _sympy():
+    import sympy
+
+    return sympy
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -173,10 +204,21 @@ def _shape(shape) -> str:
     return f"shape {tuple(shape)}" if len(shape) else "a scalar"
 
 
-def _points(exercise_id: str, names, k: int, seed_text: str) -> list[dict]:
+def _points(exercise_id: str, symbols, k: int, seed_text: str) -> list[dict]:
+    """k random points: magnitudes in [0.2, 2.5], either sign unless the symbol is declared nonnegative."""
     h = hashlib.sha256(f"course_lib-compare:{exercise_id}:{seed_text}".encode()).digest()
     rng = np.random.default_rng(int.from_bytes(h[:8], "big"))
-    return [{n: float(v) for n, v in zip(sorted(names), rng.uniform(0.2, 1.8, len(names)))} for _ in range(k)]
+    syms = sorted(symbols, key=lambda s: s.name)
+    out = []
+    for _ in range(k):
+        point = {}
+        for s in syms:
+            v = float(rng.uniform(0.2, 2.5))
+            if not (s.is_nonnegative or s.is_positive) and rng.random() < 0.5:
+                v = -v
+            point[s.name] = v
+        out.append(point)
+    return out
 
 
 def _evaluate(expr, point: dict):
@@ -201,11 +243,11 @@ def _compare_sympy(exercise_id, ref, got, rtol, atol, secret: str) -> tuple[bool
     extra = sorted(got_names - ref_names)
     if extra:
         return False, f"the answer uses symbols the model does not have: {', '.join(extra[:5])}"
-    names = ref_names | got_names
-    for point in _points(exercise_id, names, 6, secret):
+    symbols = {s.name: s for s in (*ref.free_symbols, *got.free_symbols)}.values()
+    for point in _points(exercise_id, symbols, 8, secret):
         try:
             a, b = _evaluate(got, point), _evaluate(ref, point)
-        except (TypeError, ValueError, ZeroDivisionError):
+        except Exception:  # noqa: BLE001 - anything the student's expression does is a failure of the answer
             return False, "the answer cannot be evaluated at the test points"
         if not np.all(np.isfinite(a)):
             return False, "the answer is not finite at a test point"

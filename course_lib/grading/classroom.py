@@ -16,7 +16,7 @@ from pathlib import Path, PurePosixPath
 
 from .grader import Grader, GradingSetupError, StudentReport
 
-__all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students"]
+__all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students", "summary_path"]
 
 _MAX_ZIP_BYTES = 200 * 2**20
 _MAX_ZIP_FILES = 2000
@@ -69,7 +69,10 @@ def find_students(class_dir) -> dict:
         raise GradingSetupError(f"class folder {str(class_dir)!r} does not exist")
     students = {}
     for p in sorted(class_dir.iterdir()):
-        if p.name.startswith("."):
+        if p.name.startswith((".", "_")):
+            continue
+        if p.is_symlink():
+            students[p.name] = p          # refused when graded: a link is nobody's own work
             continue
         if p.is_dir():
             students[p.name] = p
@@ -84,7 +87,9 @@ def find_students(class_dir) -> dict:
 
 def _digest(path: Path) -> str:
     h = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    if path.is_symlink():
+        return "symlink:" + str(path)
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file() and not p.is_symlink())
     for p in files:
         h.update(str(p.relative_to(path) if path.is_dir() else p.name).encode())
         h.update(p.read_bytes())
@@ -194,15 +199,22 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
         todo[sid] = (src, sig)
     failed = {}
     if todo:
-        grader.prepare(list(todo))
+        grader.prepare([(sid, src if src.is_dir() and not src.is_symlink() else None) for sid, (src, _) in todo.items()])
         progress = _Progress(len(todo), progress_stream)
 
         def one(sid):
             src, sig = todo[sid]
             with tempfile.TemporaryDirectory(prefix="course-class-") as tmp:
                 folder = src
+                if src.is_symlink():
+                    raise ValueError(f"{src.name} is a symbolic link, not a student's folder")
                 if src.is_file():
-                    folder = safe_extract(src, Path(tmp) / sid)
+                    try:
+                        folder = safe_extract(src, Path(tmp) / sid)
+                    except ValueError:
+                        raise
+                    except Exception as exc:  # noqa: BLE001 - any broken zip fails that student only
+                        raise ValueError(f"{src.name}: cannot be unpacked ({type(exc).__name__}: {exc})") from None
                 report = grader.grade(folder, sid, prepared=True, allow_empty=True)
             (state_dir / f"{sid}.json").write_text(json.dumps({"signature": sig, "report": report.to_json()}))
             return report
@@ -214,12 +226,17 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
                 try:
                     reports[sid] = fut.result()
                     progress.step(sid)
-                except ValueError as exc:          # an unsafe or unreadable zip: that student only
+                except (ValueError, OSError) as exc:   # an unsafe or unreadable zip or link: that student only
                     failed[sid] = str(exc)
-                    progress.step(f"{sid}: {exc}")
+                    progress.step(f"{sid}: not graded")
     _write_outputs(grader, students, reports, failed, marks, gradebook, feedback_dir)
     return ClassResult(reports=reports, gradebook=gradebook, feedback_dir=feedback_dir, reused=reused,
                        failed=failed)
+
+
+def summary_path(gradebook: Path) -> Path:
+    """The instructor's marking sheet of written answers, beside the gradebook (never in the feedback folder)."""
+    return gradebook.with_name(gradebook.stem + "_written_answers.md")
 
 
 def _write_outputs(grader, students, reports, failed, marks, gradebook, feedback_dir) -> None:
@@ -270,4 +287,4 @@ def _write_outputs(grader, students, reports, failed, marks, gradebook, feedback
                 r = next((x for x in rep.exercises if x.id == e.id), None)
                 text = (r.text if r else "") or "(no answer)"
                 lines += [f"### {sid}", ""] + [f"> {ln}" if ln else ">" for ln in text.splitlines()] + [""]
-        (feedback_dir / "_written_answers.md").write_text("\n".join(lines), encoding="utf-8")
+        summary_path(gradebook).write_text("\n".join(lines), encoding="utf-8")

@@ -29,7 +29,7 @@ from .notebook import NotebookError, Reference, read_reference, read_submission,
 from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
 
 __all__ = ["GradingSetupError", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
-           "hidden_seed", "load_references", "DEFAULT_SECRET"]
+           "hidden_seed", "load_references", "printable", "DEFAULT_SECRET"]
 
 DEFAULT_SECRET = "course_lib-default-secret"
 SECRET_ENV = "COURSE_LIB_GRADING_SECRET"
@@ -101,9 +101,9 @@ class StudentReport:
                 reason = e.reason
                 if e.result == "manual":
                     reason = reason or f"graded by hand (max {e.max_points:g})"
-                rows.append((nb.name, e.id, pts, e.result, reason))
+                rows.append((nb.name, e.id, pts, e.result, printable(reason)))
         for name in self.ignored:
-            rows.append((name, "-", "", "ignored", "not a notebook of the course"))
+            rows.append((printable(name), "-", "", "ignored", "not a notebook of the course"))
         w = [max(len(r[i]) for r in rows) for i in range(4)]
         lines = [f"{a:<{w[0]}} | {b:<{w[1]}} | {c:<{w[2]}} | {d:<{w[3]}} | {e}".rstrip() for a, b, c, d, e in rows]
         lines.insert(1, "-" * max(len(x) for x in lines))
@@ -121,7 +121,7 @@ class StudentReport:
 
     def feedback(self) -> str:
         """The student's feedback file (markdown)."""
-        out = [f"# Feedback for {self.student}", ""]
+        out = [f"# Feedback for {printable(self.student)}", ""]
         out.append(f"Autograded points: {sum(e.points for e in self.exercises if e.result != 'manual'):g} of "
                    f"{sum(e.max_points for e in self.exercises if e.result != 'manual'):g}.")
         out.append("")
@@ -153,7 +153,7 @@ class StudentReport:
             if nb.notes:
                 out.append("")
         if self.ignored:
-            out += ["## Ignored files", ""] + [f"- {n}: not a notebook of the course" for n in self.ignored] + [""]
+            out += ["## Ignored files", ""] + [f"- {printable(n)}: not a notebook of the course" for n in self.ignored] + [""]
         return "\n".join(out)
 
     def to_json(self) -> dict:
@@ -171,10 +171,21 @@ class StudentReport:
         return rep
 
 
-def hidden_seed(secret: str, student: str, exercise_id: str) -> int:
-    """The seed of an exercise's hidden inputs for one student: the same at every regrade."""
-    h = hashlib.sha256(f"{secret}\x00{student}\x00{exercise_id}".encode()).digest()
+def hidden_seed(secret: str, student: str, exercise_id: str, answer: str = "") -> int:
+    """The seed of an exercise's hidden inputs for one student and one answer.
+
+    Made of the instructor's secret, the student id, the exercise id and a hash of the student's answer
+    cell: a regrade of the same submission is identical, and an answer changed after seeing its hidden
+    results (an error message, a failure) gets new inputs.
+    """
+    digest = hashlib.sha256(" ".join(answer.split()).encode()).hexdigest()[:16] if answer else ""
+    h = hashlib.sha256(f"{secret}\x00{student}\x00{exercise_id}\x00{digest}".encode()).digest()
     return int.from_bytes(h[:8], "big") % (2**63)
+
+
+def printable(text: str) -> str:
+    """Text with control characters (terminal escapes, newlines) replaced, for tables and feedback."""
+    return "".join(ch if ch.isprintable() else "?" for ch in str(text))
 
 
 def load_references(reference_dir, only=None) -> list[Reference]:
@@ -303,18 +314,50 @@ class Grader:
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self._expected: dict = {}
         self._fingerprint = _course_fingerprint()
+        import threading
+
+        self._lock = threading.Lock()
 
     # ---- trusted runs -----------------------------------------------------------------------------
-    def _seeds(self, ref: Reference, students) -> dict:
-        return {e.id: sorted({hidden_seed(self.secret, s, e.id) for s in students})
+    def _answer_seeds(self, ref: Reference, student: str, answers: dict) -> dict:
+        """Exercise id -> the hidden seed of this student's answer (exercise cell source) to it."""
+        return {e.id: hidden_seed(self.secret, student, e.id, answers.get(e.id, ""))
                 for e in ref.exercises.values() if e.hidden}
+
+    def _student_seeds(self, ref: Reference, student: str, folder) -> dict:
+        answers = {}
+        if folder is not None:
+            path = _notebook_path(Path(folder), ref.name)
+            if path is not None:
+                try:
+                    sub = read_submission(path, ref)
+                    answers = {i: c[0] for i, c in sub.answers.items() if len(c) == 1}
+                except NotebookError:
+                    pass
+        return self._answer_seeds(ref, student, answers)
+
+    def _seeds(self, ref: Reference, students) -> dict:
+        out: dict = {}
+        for item in students:
+            student, folder = (item, None) if isinstance(item, str) else item
+            for i, seed in self._student_seeds(ref, student, folder).items():
+                out.setdefault(i, set()).add(seed)
+        return {i: sorted(v) for i, v in out.items()}
 
     def _cache_path(self, ref: Reference) -> Path:
         h = hashlib.sha256(ref.path.read_bytes()).hexdigest()[:24]
         return self.cache_dir / "expected" / f"{ref.path.stem}-{h}-{self._fingerprint}.json"
 
     def prepare(self, students) -> None:
-        """Run every reference notebook once (trusted) for the hidden seeds of these students; cached."""
+        """Run every reference notebook once (trusted) for the hidden seeds of these students; cached.
+
+        ``students``: student ids, or (student id, submission folder) pairs (the seeds depend on the
+        answers, so pass the folders when there are hidden checks).
+        """
+        with self._lock:
+            self._prepare(students)
+
+    def _prepare(self, students) -> None:
         todo = []
         for ref in self.references:
             need = self._seeds(ref, students)
@@ -392,6 +435,10 @@ class Grader:
                 res.exercises.append(ExerciseResult(ref.name, ex.id, ex.kind, ex.points,
                                                     "manual" if ex.manual else "FAIL", reason if not ex.manual else ""))
 
+        if sub_path.is_symlink() or (sub_path.exists() and _notebook_path(student_dir, ref.name) is None):
+            res.error = "a symbolic link, not a notebook of yours: refused"
+            fail_all(res.error)
+            return res
         if not sub_path.is_file():
             res.error = "notebook missing"
             fail_all("notebook missing")
@@ -419,7 +466,7 @@ class Grader:
                              f"(added cells, or edits to given cells): cells {', '.join(str(k + 1) for k in sub.unused[:20])}")
         if sub.unknown_ids:
             res.notes.append(f"unknown exercise ids in your notebook (ignored): {', '.join(sorted(set(sub.unknown_ids)))}")
-        seeds = {e.id: [hidden_seed(self.secret, student, e.id)] for e in ref.exercises.values() if e.hidden}
+        seeds = {i: [s] for i, s in self._answer_seeds(ref, student, answers).items()}
         auto_answers = {i: s for i, s in answers.items() if not ref.exercises[i].manual}
         with tempfile.TemporaryDirectory(prefix="course-grade-") as tmp:
             wd = fresh_workdir(tmp, student_dir)
@@ -491,20 +538,33 @@ class Grader:
         student = student or student_dir.name
         if not student_dir.is_dir():
             raise GradingSetupError(f"submission folder {str(student_dir)!r} does not exist")
-        if not any(student_dir.glob("*.ipynb")) and any((student_dir / "notebooks").glob("*.ipynb")):
-            student_dir = student_dir / "notebooks"          # a whole student course was handed in
+        nested = student_dir / "notebooks"
+        if not any(student_dir.glob("*.ipynb")) and not nested.is_symlink() and any(nested.glob("*.ipynb")):
+            student_dir = nested                               # a whole student course was handed in
         if not any(student_dir.glob("*.ipynb")) and not allow_empty:
             raise GradingSetupError(f"no notebooks (*.ipynb) in {str(student_dir)!r}")
         names = {r.name for r in self.references}
         found = sorted(p.name for p in student_dir.glob("*.ipynb"))
-        if not prepared:
-            self.prepare([student])
+        self.prepare([(student, student_dir)])      # a cache hit when prepared for the class already
         report = StudentReport(student=student, warnings=list(self.warnings),
                                ignored=[n for n in found if n not in names])
         with ThreadPoolExecutor(max_workers=min(self.jobs, len(self.references))) as pool:
             report.notebooks = list(pool.map(lambda r: self.grade_notebook(r, student_dir, student),
                                              self.references))
         return report
+
+
+def _notebook_path(folder: Path, name: str):
+    """``folder/name`` if it is a regular file inside ``folder`` (no symbolic link anywhere), else None."""
+    path = folder / name
+    try:
+        if path.is_symlink() or not path.is_file():
+            return None
+        if path.resolve().parent != folder.resolve():
+            return None
+    except OSError:
+        return None
+    return path
 
 
 def _hint_of(handovers) -> str:

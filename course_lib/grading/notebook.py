@@ -96,12 +96,19 @@ class Reference:
         return sum(e.points for e in self.exercises.values())
 
 
+_MAX_NOTEBOOK_BYTES = 100 * 2**20
+
+
 def _load_json(path: Path) -> dict:
     try:
+        if path.stat().st_size > _MAX_NOTEBOOK_BYTES:
+            raise NotebookError(f"not a valid notebook: larger than {_MAX_NOTEBOOK_BYTES // 2**20} MB")
         raw = path.read_bytes()
         text = raw.decode("utf-8-sig")
         nb = json.loads(text)
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+    except NotebookError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - whatever a file holds, it is one FAIL line, never a crash
         raise NotebookError(f"not a valid notebook: {type(exc).__name__}: {str(exc)[:120]}") from None
     return nb
 
@@ -122,6 +129,8 @@ def _validate(nb, what: str) -> None:
     except nbformat.ValidationError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise NotebookError(f"not a valid notebook ({what}): {first[:160]}") from None
+    except Exception as exc:  # noqa: BLE001 - e.g. RecursionError on absurdly nested metadata
+        raise NotebookError(f"not a valid notebook ({what}): {type(exc).__name__}") from None
 
 
 def read_reference(path) -> Reference:

@@ -67,8 +67,30 @@ def _handovers(outputs) -> list:
 def _reason(r, role: str) -> str:
     if r.status == "error":
         what = {"exercise": "your cell", "check": "the check", "hidden": "a hidden check"}.get(role, "the cell")
+        if role == "hidden":                 # the message could carry the hidden inputs: the type only
+            return f"{what} raised {r.ename} (on inputs you do not see)"
         return f"{what} raised {r.ename}: {r.evalue}".rstrip(": ")
     return r.reason or r.status
+
+
+def _keep(out: dict) -> bool:
+    """Keep only answer hand-overs of a cell's outputs."""
+    return out.get("msg_type") in ("display_data", "execute_result", "update_display_data") and \
+        HANDOVER_MIME in (out.get("data") or {})
+
+
+def _run(session, code: str, timeout: float):
+    """session.run, with anything the kernel's messages make the client raise turned into a dead kernel."""
+    from .sandbox import CellResult
+
+    try:
+        return session.run(code, timeout, output_filter=_keep)
+    except Exception as exc:  # noqa: BLE001 - malformed or replayed messages from a student's kernel
+        try:
+            session.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        return CellResult("died", reason=f"the kernel sent unreadable messages ({type(exc).__name__}) and was stopped")
 
 
 def run_notebook(reference: Reference, answers: dict, workdir, config: SessionConfig, *,
@@ -120,7 +142,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                     last_exercise = cell.exercise
                     names = reference.exercises[cell.exercise].forbidden
                     if names:
-                        r = session.run("import course_lib.exercises as __cl_ex\n"
+                        r = _run(session, "import course_lib.exercises as __cl_ex\n"
                                         f"__cl_ex._forbid({cell.exercise!r}, {list(names)!r})\ndel __cl_ex",
                                         min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
                         if r.status != "ok":
@@ -137,14 +159,14 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                     if seed is not None:
                         set_seed = (f"import course_lib.exercises as __cl_ex\n"
                                     f"__cl_ex._set_hidden_seed({cell.exercise!r}, {int(seed)})\ndel __cl_ex")
-                        r = session.run(set_seed, min(config.cell_timeout, remaining))
+                        r = _run(session, set_seed, min(config.cell_timeout, remaining))
                         if r.status in ("timeout", "died"):
                             fault = (cell.exercise, _reason(r, "hidden"))
                             break
                         if r.status != "ok":
                             run.cell_errors.setdefault(cell.exercise, _reason(r, "hidden"))
                             continue
-                    r = session.run(source, min(config.cell_timeout, deadline - time.monotonic()))
+                    r = _run(session, source, min(config.cell_timeout, deadline - time.monotonic()))
                     got = _handovers(r.outputs)
                     for payload in got:
                         ok = (isinstance(payload, dict) and cell.role in ("check", "hidden")
@@ -172,7 +194,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                     break
                 if cell.exercise and reference.exercises[cell.exercise].forbidden and (
                         last_check.get(cell.exercise, k) == k and cell.role != "given"):
-                    session.run("import course_lib.exercises as __cl_ex\n__cl_ex._allow()\ndel __cl_ex",
+                    _run(session, "import course_lib.exercises as __cl_ex\n__cl_ex._allow()\ndel __cl_ex",
                                 min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
         finally:
             session.shutdown()

@@ -432,8 +432,11 @@ class KernelSession:
             return f"kernel died (killed by signal {-rc}, {name})"
         return f"kernel died (exit code {rc})"
 
-    def run(self, code: str, timeout: float) -> CellResult:
-        """Execute code; wait for its reply up to timeout seconds, then interrupt, then kill."""
+    def run(self, code: str, timeout: float, output_filter=None) -> CellResult:
+        """Execute code; wait for its reply up to timeout seconds, then interrupt, then kill.
+
+        ``output_filter(content) -> bool`` keeps only the outputs it accepts (the grader keeps the
+        answer hand-overs, so a cell flooding its output cannot fill the grader's memory)."""
         if not timeout > 0:
             raise ValueError(f"KernelSession.run: timeout must be > 0 s, got {timeout}")
         t0 = time.monotonic()
@@ -465,7 +468,9 @@ class KernelSession:
                 if kind == "status" and msg["content"].get("execution_state") == "idle":
                     idle = True
                 elif kind in _OUTPUT_TYPES:
-                    outputs.append({"msg_type": kind, **msg["content"]})
+                    out = {"msg_type": kind, **msg["content"]}
+                    if output_filter is None or output_filter(out):
+                        outputs.append(out)
             for msg in self._drain(self._client.shell_channel, 0.0):
                 if msg["parent_header"].get("msg_id") == msg_id:
                     reply = msg["content"]
