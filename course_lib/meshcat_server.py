@@ -3,9 +3,12 @@
 meshcat 0.3.2 starts its own server for every ``meshcat.Visualizer()``, lets the
 web server listen on all network interfaces, pipes the server's stderr without
 ever reading it (the server freezes after about 600 browser connections), and
-leaves the server running when its kernel is killed.  This launcher runs the
-same bridge (``meshcat.servers.zmqserver.ZMQWebSocketBridge``) with these fixes:
+leaves the server running when its kernel is killed.  This launcher runs a bridge
+of its own (:class:`SceneBridge`, the same protocol as meshcat's ``ZMQWebSocketBridge``
+and meshcat's viewer page script) with these fixes:
 
+* any number of independent scenes, one per viewer (``/scene/<id>/``), instead of one
+  scene shared by every visualizer of a kernel;
 * the web server and the ZMQ socket listen on 127.0.0.1 only;
 * the ports are the ones asked for, or free ones picked by the operating system;
 * after one handshake line on stdout, ``ready zmq_url=<url> web_url=<url>``,
@@ -35,7 +38,8 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["ViewerError", "ViewerServer", "start_server", "stop_server", "current_server", "free_port", "main"]
+__all__ = ["ViewerError", "ViewerServer", "SceneBridge", "start_server", "stop_server", "current_server", "free_port",
+           "connection", "running_connection", "note", "OPEN_VIEWERS", "main"]
 
 #: Seconds between two checks that the parent process is alive.
 PARENT_POLL_S = 0.25
@@ -62,28 +66,214 @@ def _parent_alive(parent_pid: int) -> bool:
     return True
 
 
-def _make_bridge(zmq_port: int, web_port: int):
-    import warnings
+#: meshcat commands a scene accepts (``[command, path, data, scene]`` frames).
+SCENE_COMMANDS = ("set_transform", "set_object", "delete", "set_property", "set_animation")
+#: A scene id: letters, digits, ``_`` and ``-``.
+SCENE_ID_RE = r"[A-Za-z0-9_-]{1,80}"
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # zmq.eventloop.ioloop is deprecated
-        from meshcat.servers.zmqserver import ZMQWebSocketBridge
+#: The page of one scene, ``/scene/<id>/``.  Its websocket URL is built from the page's own full
+#: address (meshcat's ``connect()`` default, ``ws://${location.host}``, drops the path, so a page
+#: reached through a proxy prefix such as ``/user/x/proxy/PORT/`` would miss it); ``?ws=<url>``
+#: overrides it.  meshcat's "Open Controls" panel is hidden (the notebook has its own controls), and
+#: once the websocket is open the page tells the notebook output around it (``postMessage``), which
+#: then shows it instead of the snapshot.
+PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>course_lib viewer {scene}</title>
+<style>body {{ margin: 0; overflow: hidden; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script src="../../static/main.min.js"></script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+viewer.gui.domElement.style.display = "none";
+var scene = {scene_json};
+var ws = new URLSearchParams(location.search).get("ws") ||
+  (location.protocol === "https:" ? "wss://" : "ws://") + location.host + location.pathname.replace(/\\/?$/, "/") + "ws";
+viewer.connect(ws);
+viewer.connection.addEventListener("open", function () {{
+  document.body.dataset.connected = "1";
+  if (window.parent !== window) window.parent.postMessage({{courseLibViewer: scene}}, "*");
+}});
+</script>
+</body>
+</html>
+"""
 
-    class LocalBridge(ZMQWebSocketBridge):
-        """The meshcat bridge with its web server bound to 127.0.0.1 only."""
 
-        def make_app(self):
-            app = super().make_app()
-            listen = app.listen
+class _Scene:
+    """One viewer's scene on the server: its tree and the browsers showing it."""
 
-            def listen_localhost(port, **kwargs):
-                kwargs.setdefault("address", HOST)
-                return listen(port, **kwargs)
+    def __init__(self):
+        from meshcat.servers.tree import SceneTree
 
-            app.listen = listen_localhost
-            return app
+        self.tree = SceneTree()
+        self.sockets: set = set()
 
-    return LocalBridge(zmq_url=f"tcp://{HOST}:{zmq_port}", host=HOST, port=web_port)
+    def apply(self, cmd: str, path: list[str], data: bytes) -> None:
+        from meshcat.servers.tree import SceneTree, find_node
+
+        if cmd == "set_transform":
+            find_node(self.tree, path).transform = data
+        elif cmd == "set_object":
+            node = find_node(self.tree, path)
+            node.object, node.properties = data, []
+        elif cmd == "set_property":
+            find_node(self.tree, path).properties.append(data)
+        elif cmd == "set_animation":
+            find_node(self.tree, path).animation = data
+        elif cmd == "delete":
+            if path:
+                find_node(self.tree, path[:-1]).pop(path[-1], None)
+            else:
+                self.tree = SceneTree()
+
+    def commands(self) -> list[bytes]:
+        from meshcat.servers.tree import walk
+
+        out = []
+        for node in walk(self.tree):
+            if node.object is not None:
+                out.append(node.object)
+            out.extend(node.properties)
+            if node.transform is not None:
+                out.append(node.transform)
+            if node.animation is not None:
+                out.append(node.animation)
+        return out
+
+
+class SceneBridge:
+    """A web server and a ZMQ socket on 127.0.0.1 holding any number of independent scenes.
+
+    ZMQ requests (each answered with one frame): ``[command, path, data, scene]`` for the meshcat
+    commands (:data:`SCENE_COMMANDS`) -> ``ok``; ``[b"drop", scene]`` forgets a scene; ``[b"get_scene",
+    scene]`` -> the scene as a msgpack list of packed commands; ``[b"url"]`` -> the web URL.  Web:
+    ``/static/`` meshcat's viewer files, ``/scene/<id>/`` a scene's page, ``/scene/<id>/ws`` its websocket.
+    """
+
+    def __init__(self, zmq_port: int, web_port: int):
+        import warnings
+
+        import tornado.ioloop
+        import tornado.web
+        import tornado.websocket
+        import zmq
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # zmq.eventloop.ioloop is deprecated
+            import meshcat
+            from zmq.eventloop.zmqstream import ZMQStream
+
+        bridge = self
+        self.scenes: dict[str, _Scene] = {}
+        viewer_root = str(Path(meshcat.__file__).resolve().parent / "viewer" / "dist")
+
+        class Static(tornado.web.StaticFileHandler):
+            def set_extra_headers(self, path):
+                self.set_header("Cache-Control", "no-store, no-cache, must-revalidate, max-age=0")
+
+        class Page(tornado.web.RequestHandler):
+            def get(self, scene):
+                if not self.request.path.endswith("/"):  # relative URLs on the page need the slash
+                    self.redirect(self.request.path + "/", permanent=False)
+                    return
+                if scene not in bridge.scenes:
+                    raise tornado.web.HTTPError(404, f"no scene {scene!r} (its kernel has restarted or stopped)")
+                import json
+
+                self.set_header("Cache-Control", "no-store")
+                self.write(PAGE.format(scene=scene, scene_json=json.dumps(scene)))
+
+        class Socket(tornado.websocket.WebSocketHandler):
+            def check_origin(self, origin):
+                # The page may come through the notebook server's proxy (another origin than this
+                # port's); the socket only ever sends the scene, it accepts nothing from the browser.
+                return True
+
+            def open(self, scene):
+                self.scene = bridge.scenes.get(scene)
+                if self.scene is None:
+                    self.close(4404, "no such scene")
+                    return
+                self.scene.sockets.add(self)
+                for data in self.scene.commands():
+                    self.write_message(data, binary=True)
+
+            def on_message(self, message):
+                pass
+
+            def on_close(self):
+                if getattr(self, "scene", None) is not None:
+                    self.scene.sockets.discard(self)
+
+        class Index(tornado.web.RequestHandler):
+            def get(self):
+                links = "".join(f'<li><a href="scene/{s}/">{s}</a></li>' for s in sorted(bridge.scenes))
+                self.write(f"<!DOCTYPE html><title>course_lib viewers</title><ul>{links}</ul>")
+
+        self.app = tornado.web.Application([
+            (r"/static/(.*)", Static, {"path": viewer_root, "default_filename": "index.html"}),
+            (rf"/scene/({SCENE_ID_RE})/?", Page),
+            (rf"/scene/({SCENE_ID_RE})/ws", Socket),
+            (r"/", Index),
+        ])
+        self.ioloop = tornado.ioloop.IOLoop.current()
+        self.zmq_socket = zmq.Context.instance().socket(zmq.REP)
+        self.zmq_url = f"tcp://{HOST}:{zmq_port}"
+        self.zmq_socket.bind(self.zmq_url)
+        try:
+            self.app.listen(web_port, address=HOST)
+        except OSError:
+            self.zmq_socket.close(linger=0)
+            raise
+        self.web_url = f"http://{HOST}:{web_port}/"
+        self.zmq_stream = ZMQStream(self.zmq_socket)
+        self.zmq_stream.on_recv(self.handle_zmq)
+
+    def handle_zmq(self, frames: list[bytes]) -> None:
+        self.zmq_socket.send(self._answer(frames))
+
+    def _answer(self, frames: list[bytes]) -> bytes:
+        import re as _re
+
+        cmd = frames[0].decode("utf-8", "replace")
+        if cmd in SCENE_COMMANDS:
+            if len(frames) != 4:
+                return b"error: expected 4 frames (command, path, data, scene)"
+            scene_id = frames[3].decode("utf-8", "replace")
+            if not _re.fullmatch(SCENE_ID_RE, scene_id):
+                return f"error: bad scene id {scene_id!r}".encode()
+            scene = self.scenes.setdefault(scene_id, _Scene())
+            path = [p for p in frames[1].decode("utf-8").split("/") if p]
+            scene.apply(cmd, path, frames[2])
+            for ws in list(scene.sockets):
+                try:
+                    ws.write_message(frames[2], binary=True)
+                except Exception:  # noqa: BLE001 - a closed browser tab
+                    scene.sockets.discard(ws)
+            return b"ok"
+        if cmd == "drop" and len(frames) == 2:
+            scene = self.scenes.pop(frames[1].decode("utf-8", "replace"), None)
+            for ws in list(scene.sockets if scene else ()):
+                ws.close()
+            return b"ok"
+        if cmd == "get_scene" and len(frames) == 2:
+            import umsgpack
+
+            scene = self.scenes.get(frames[1].decode("utf-8", "replace"))
+            return umsgpack.packb(scene.commands() if scene else [])
+        if cmd == "url":
+            return self.web_url.encode()
+        return f"error: unrecognized command {cmd!r}".encode()
+
+    def run(self) -> None:
+        self.ioloop.start()
+
+
+def _make_bridge(zmq_port: int, web_port: int) -> SceneBridge:
+    return SceneBridge(zmq_port, web_port)
 
 
 #: Seconds to wait for a starting server's handshake.
@@ -94,7 +284,8 @@ class ViewerError(RuntimeError):
     """The meshcat server could not be started or reached; the message says why."""
 
 
-def _note(message: str) -> None:
+def note(message: str) -> None:
+    """Tell the notebook user something about the viewer, in one line (printed)."""
     print(f"course_lib.viz: {message}", flush=True)
 
 
@@ -112,7 +303,7 @@ class ViewerServer:
     zmq_url : str
         ``tcp://127.0.0.1:<port>``, where viewers send their commands.
     web_url : str
-        ``http://127.0.0.1:<port>/static/``, the page a browser opens.
+        ``http://127.0.0.1:<port>/``; a viewer's page is ``<web_url>scene/<id>/``.
     """
 
     proc: subprocess.Popen
@@ -148,7 +339,8 @@ class ViewerServer:
 _SERVER: ViewerServer | None = None
 _CONNECTION = None
 _LOCK = threading.RLock()
-_OPEN_VIEWERS: set[int] = set()
+#: ids of the live viewers; the last one to close stops the server.
+OPEN_VIEWERS: set[int] = set()
 
 
 def current_server() -> ViewerServer | None:
@@ -203,7 +395,7 @@ def start_server(web_port: int | None = None, zmq_port: int | None = None,
             raise ViewerError(f"the meshcat server did not start: {reason}")
         fields = dict(item.split("=", 1) for item in line.split()[1:])
         _SERVER = ViewerServer(proc=proc, zmq_url=fields["zmq_url"], web_url=fields["web_url"])
-        _note(f"meshcat viewer at {_SERVER.web_url} (open it in a browser on this machine; nothing waits for one)")
+        note(f"meshcat server at {_SERVER.web_url} (each viewer has its own page there; nothing waits for a browser)")
         # stdout stays silent after the handshake; drain it anyway so that nothing can ever block
         threading.Thread(target=proc.stdout.read, daemon=True, name="meshcat-drain").start()
         return _SERVER
@@ -228,7 +420,7 @@ def stop_server() -> None:
         if _SERVER is not None:
             _SERVER.close()
             _SERVER = None
-        _OPEN_VIEWERS.clear()
+        OPEN_VIEWERS.clear()
 
 
 atexit.register(stop_server)
@@ -284,10 +476,10 @@ def _discard(server: ViewerServer) -> None:
         server.close()
         if _SERVER is server:
             _SERVER, _CONNECTION = None, None
-            _OPEN_VIEWERS.clear()
+            OPEN_VIEWERS.clear()
 
 
-def _connection() -> _Connection:
+def connection() -> _Connection:
     """The kernel's connection to its server (started when needed)."""
     global _CONNECTION
     with _LOCK:
@@ -297,10 +489,11 @@ def _connection() -> _Connection:
         return _CONNECTION
 
 
-def _connection_if_running() -> _Connection:
+def running_connection() -> _Connection:
+    """The connection to the kernel's server if it runs; :class:`ViewerError` if it has stopped."""
     if current_server() is None:
         raise ViewerError("the meshcat server has stopped")
-    return _connection()
+    return connection()
 
 
 # --------------------------------------------------------------------------------------------------

@@ -3,13 +3,17 @@
 :class:`JointSliders` shows one slider per joint, a table of every frame's
 origin, the end-effector position ``P`` and Son's Euler angles
 ``(psi_x, psi_y, psi_z)`` (Son 1993 eq 2.12-2.14, :func:`course_lib.kinematics.rpy_angles`),
-and a :class:`course_lib.viz.Viewer`.  Moving a slider redraws everything in
-the kernel, synchronously; the time of each update (slider change to the last
-command acknowledged by the meshcat server) is kept in
-:attr:`JointSliders.latencies`.  When the median of the last five updates
-exceeds ``budget_s`` (50 ms by default), or when the viewer is static (an exported
-HTML page has to be rewritten for every pose), the sliders stop sending values
-while being dragged and update on release (``continuous_update = False``).
+and a :class:`course_lib.viz.Viewer`; the sliders drive that viewer only.  Moving
+a slider redraws everything in the kernel, synchronously; the time of each update
+(slider change to the last command acknowledged by the meshcat server) is kept in
+:attr:`JointSliders.latencies`.
+
+The sliders adapt in both directions: when the median of the last five updates
+exceeds ``budget_s`` (50 ms by default) the kernel is busy, and the sliders send
+their value on release only (``continuous_update = False``: the drag's values are
+coalesced into one); once the median of the last five is back under half the
+budget they send values while being dragged again.  A static viewer (its exported
+HTML page rewritten for every pose) always updates on release.
 
 Examples
 --------
@@ -62,7 +66,10 @@ class JointSliders:
         Slider step [rad].
     budget_s : float
         Update time [s]: when the median of the last five updates exceeds it,
-        the sliders switch to update-on-release.
+        the sliders switch to update-on-release, and back to continuous updates
+        when that median falls under ``budget_s / 2``.
+    clock : callable, optional
+        Seconds as a float (default ``time.perf_counter``); tests pass a fake clock.
     scene : bool
         Show the viewer beside the sliders (live: the meshcat page; static:
         the exported HTML, rewritten on every update).  False: sliders and
@@ -78,11 +85,14 @@ class JointSliders:
         Everything, ready to display.
     latencies : list of float
         Duration of every update [s], slider change to redrawn scene.
+    throttled : bool
+        True while the sliders update on release only.
     position, euler : ndarray, shape (3,)
         The last end-effector position [m] and ``(psi_x, psi_y, psi_z)`` [rad].
     """
 
-    def __init__(self, robot, viewer=None, q=None, step: float = STEP, budget_s: float = 0.05, scene: bool = True):
+    def __init__(self, robot, viewer=None, q=None, step: float = STEP, budget_s: float = 0.05, scene: bool = True,
+                 clock=None):
         import ipywidgets as w
 
         from . import viz
@@ -96,6 +106,7 @@ class JointSliders:
         if self.viewer.robot.n != robot.n:
             raise ValueError(f"the viewer shows a {self.viewer.robot.n}-joint robot, the sliders a {robot.n}-joint one")
         self.budget_s = float(budget_s)
+        self.clock = time.perf_counter if clock is None else clock
         self.latencies: list[float] = []
         self.throttled = False
         q0 = np.zeros(robot.n) if q is None else np.asarray(q, dtype=float)
@@ -108,18 +119,25 @@ class JointSliders:
             value = float(np.clip(np.round(q0[i] / step) * step, lo, hi))
             self.sliders.append(w.FloatSlider(value=value, min=lo, max=hi, step=step, description=f"q{i + 1} [rad]",
                                               readout_format=".3f", continuous_update=True,
-                                              style={"description_width": "initial"},
-                                              layout=w.Layout(width="420px")))
+                                              style={"description_width": "70px"},
+                                              layout=w.Layout(width="100%", min_width="360px")))
         self.table = w.HTML()
         if not scene:
             self._scene = None
         elif self.viewer.live:
-            self._scene = w.HTML(self.viewer.display().data)
+            self._scene = w.HTML(self.viewer.html(), layout=w.Layout(flex="1 1 480px", min_width="320px"))
         else:
-            self._scene = w.Output()
-            self._throttle()
-        self.widget = w.HBox([w.VBox(self.sliders + [self.table])] + ([self._scene] if self._scene is not None else []))
+            self._scene = w.Output(layout=w.Layout(flex="1 1 480px", min_width="320px"))
+        # a static viewer shown here rewrites its page for every pose: update on release only, always
+        self._fixed = self._scene is not None and not self.viewer.live
+        if self._fixed:
+            self._set_throttled(True)
+        # the sliders' column never shrinks below its content: readouts stay whole
+        panel = w.VBox(self.sliders + [self.table], layout=w.Layout(flex="0 0 auto", width="440px"))
+        self.widget = w.HBox([panel] + ([self._scene] if self._scene is not None else []),
+                             layout=w.Layout(width="100%", flex_flow="row wrap", align_items="flex-start"))
         self._muted = False
+        self._set_throttled(self.throttled)
         for s in self.sliders:
             s.observe(self._on_change, names="value")
         self.update()
@@ -146,14 +164,24 @@ class JointSliders:
         if not self._muted:
             self.update()
 
-    def _throttle(self) -> None:
-        self.throttled = True
+    def _set_throttled(self, throttled: bool) -> None:
+        self.throttled = bool(throttled)
         for s in self.sliders:
-            s.continuous_update = False
+            s.continuous_update = not self.throttled
+
+    def _adapt(self) -> None:
+        """Coalesce (update on release) while updates are slow; continuous again once they are quick."""
+        if self._fixed:
+            return
+        recent = float(np.median(self.latencies[-THROTTLE_WINDOW:]))
+        if not self.throttled and recent > self.budget_s:
+            self._set_throttled(True)       # a typical update is slow, not just one stall of a busy machine
+        elif self.throttled and len(self.latencies) >= THROTTLE_WINDOW and recent < 0.5 * self.budget_s:
+            self._set_throttled(False)      # quick again (hysteresis: half the budget)
 
     def update(self) -> float:
         """Redraw for the current slider values; returns (and records) the time it took [s]."""
-        start = time.perf_counter()
+        start = self.clock()
         q = self.q
         self.viewer.show(q)
         T = self.viewer.frames_T
@@ -162,10 +190,9 @@ class JointSliders:
         self.table.value = frame_table_html(T, self.euler)
         if not self.viewer.live:
             self._refresh_static()
-        elapsed = time.perf_counter() - start
+        elapsed = self.clock() - start
         self.latencies.append(elapsed)
-        if not self.throttled and np.median(self.latencies[-THROTTLE_WINDOW:]) > self.budget_s:
-            self._throttle()  # a typical update is slow, not just one stall of a busy machine
+        self._adapt()
         return elapsed
 
     def _refresh_static(self) -> None:

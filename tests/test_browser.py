@@ -79,17 +79,39 @@ def _assert_drawn_and_moved(mask_a, mask_b, label):
     assert moved > PIXELS_MOVED, f"{label}: the arm did not move ({moved} pixels changed)"
 
 
+def _run():
+    """From pose a to pose b in the first second, then holding b for one more."""
+    qa, qb = _poses()
+    t = np.linspace(0.0, 2.0, 101)
+    return SimpleNamespace(t=t, q=qa + np.outer(np.clip(t, 0.0, 1.0), qb - qa))
+
+
 @pytest.fixture(scope="module")
-def static_masks(chromium, tmp_path_factory):
+def camera():
+    """The camera every page of these tests uses: the one framing the run (what animate picks)."""
+    viewer = viz.Viewer(load_robot("puma600"), live=False)
+    viewer.animate(_run())
+    return viewer.camera
+
+
+def _still(robot, q, path, camera):
+    viewer = viz.Viewer(robot, live=False, q=q)
+    viewer.set_camera(*camera)
+    return viewer.export_html(path)
+
+
+@pytest.fixture(scope="module")
+def static_masks(chromium, tmp_path_factory, camera):
     """Arm masks of exported pages: an empty scene (the control) and the PUMA at the two poses."""
     tmp = tmp_path_factory.mktemp("pages")
     robot = load_robot("puma600")
     qa, qb = _poses()
     empty = viz.Viewer(robot, live=False)
+    empty.set_camera(*camera)
     empty._root.delete()  # same camera and background, no arm
     files = {"empty": empty.export_html(tmp / "empty.html"),
-             "a": viz.export_html(robot, tmp / "a.html", q=qa),
-             "b": viz.export_html(robot, tmp / "b.html", q=qb)}
+             "a": _still(robot, qa, tmp / "a.html", camera),
+             "b": _still(robot, qb, tmp / "b.html", camera)}
     return {k: arm_mask(screenshot(chromium, p.as_uri(), tmp / f"{k}.png", offline=True)) for k, p in files.items()}
 
 
@@ -116,10 +138,7 @@ def test_exported_animation_plays_offline(chromium, tmp_path, static_masks):
     poses; left alone, the page plays by itself and has left the first pose after 2.5 s.
     """
     robot = load_robot("puma600")
-    qa, qb = _poses()
-    t = np.linspace(0.0, 2.0, 101)
-    q = qa + np.outer(np.clip(t, 0.0, 1.0), qb - qa)  # moves during the first second, then holds
-    page = viz.export_html(robot, tmp_path / "anim.html", result=SimpleNamespace(t=t, q=q))
+    page = viz.export_html(robot, tmp_path / "anim.html", result=_run())
     html = page.read_text(encoding="utf-8")
     masks = {}
     for label, time_s in (("start", 0.0), ("end", 2.0)):
@@ -133,13 +152,14 @@ def test_exported_animation_plays_offline(chromium, tmp_path, static_masks):
     _assert_drawn_and_moved(masks["start"], playing, "exported animation playing by itself, after 2.5 s")
 
 
-def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, static_masks):
+def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, static_masks, camera):
     viz.stop_server()
     monkeypatch.delenv("COURSE_LIB_MESHCAT_PORT", raising=False)
     qa, qb = _poses()
     try:
         viewer = viz.Viewer(load_robot("puma600"), live=True, q=qa)
         assert viewer.live, "the live viewer did not start"
+        viewer.set_camera(*camera)
         a = arm_mask(screenshot(chromium, viewer.url, tmp_path / "live_a.png"))
         from course_lib.widgets import JointSliders
 

@@ -200,3 +200,20 @@ def test_exercise_format(path):
     for index, cell in enumerate(cells):
         if _claims_check(cell):
             assert index in checks_paired, f"{path.name} cell {index}: a check cell must follow its exercise cell"
+
+
+LOCAL_URL_RE = re.compile(r"(127\.0\.0\.1|localhost|\[::1\]):\d+")
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_no_widget_state_or_viewer_urls(path):
+    """Saved widget state and local viewer URLs point at a kernel that is gone: never committed."""
+    raw, _ = _read(path)
+    assert "widgets" not in raw.get("metadata", {}), (
+        f"{path.name}: metadata.widgets holds saved widget state; remove it (JupyterLab: Settings > "
+        "Save Widget State Automatically off) before committing")
+    for index, cell in enumerate(raw["cells"]):
+        assert "widgets" not in cell.get("metadata", {}), f"{path.name} cell {index}: saved widget state"
+    text = path.read_text(encoding="utf-8")
+    found = LOCAL_URL_RE.search(text)
+    assert found is None, f"{path.name}: names a local server URL {found[0]!r} (a viewer of a past session)"

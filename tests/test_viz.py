@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.parse
 import urllib.request
 from pathlib import Path
 from types import SimpleNamespace
@@ -211,7 +212,7 @@ def test_animation_frames_follow_the_result():
     viewer = viz.Viewer(robot, live=False)
     frames = viewer.animate(res, fps=30)
     assert frames == 61  # 2 s at 30 frames per second, both ends included
-    anim = _decode(_node(viewer, "/").animation)
+    anim = _decode(_node(viewer, "/").animation)   # the exported page's own player
     assert anim["type"] == "set_animation" and anim["options"]["play"] is True
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
     assert set(clips) == {f"/meshcat/robot/frame{k}" for k in range(1, robot.n + 1)}
@@ -223,7 +224,15 @@ def test_animation_frames_follow_the_result():
     for f in (0, 15, 60):  # frame f shows time f/30 s = sample 100 f / 30 ... exactly on the grid for 0, 15, 60
         sample = int(round(f / 30 / (res.t[1] - res.t[0])))
         np.testing.assert_allclose(pos[f]["value"], T[sample, 6, :3, 3], atol=1e-12)
-    np.testing.assert_allclose(viewer.q, res.q[-1])
+    # the notebook's controls: paused at t = 0, the slider steps through the same frames
+    controls = viewer.playback
+    assert controls.play.value == 0 and not controls.play.playing and controls.slider.max == frames - 1
+    np.testing.assert_allclose(viewer.q, res.q[0])
+    controls.slider.value = 15
+    np.testing.assert_allclose(viewer.frames_T[6, :3, 3], pos[15]["value"], atol=1e-12)
+    assert controls.play.value == 15 and controls.label.value.startswith("t = 0.50 s")
+    controls.speed.value = 4.0
+    assert controls.play.interval / controls.play.step == pytest.approx(1000 / 30 / 4, rel=0.05)  # ms per frame
 
 
 def test_long_results_are_capped_and_bad_results_rejected():
@@ -267,9 +276,9 @@ def test_export_html_is_standalone(tmp_path):
 # ------------------------------------------------------------------------------------------ modes
 
 
-def test_hub_sessions_are_static_and_display_an_iframe(tmp_path, monkeypatch, server_env):
+def test_static_viewers_display_an_iframe(tmp_path, monkeypatch, server_env):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/someone/")
+    monkeypatch.setenv("COURSE_LIB_VIEWER", "static")
     assert viz.viewer_mode() == "static"
     viewer = viz.Viewer(load_robot("planar_2r"))
     assert not viewer.live and viewer.url is None and viz.current_server() is None
@@ -281,10 +290,30 @@ def test_hub_sessions_are_static_and_display_an_iframe(tmp_path, monkeypatch, se
     monkeypatch.setenv("COURSE_LIB_VIEWER", "sideways")
     with pytest.raises(ValueError, match="COURSE_LIB_VIEWER"):
         viz.viewer_mode()
-    monkeypatch.delenv("COURSE_LIB_VIEWER")
+
+
+def test_hub_sessions_are_live_through_the_proxy(monkeypatch, server_env):
+    """On a hub the page is reached through the notebook server's origin: <prefix>proxy/<port>/scene/<id>/."""
+    import importlib.util
+
+    monkeypatch.delenv("COURSE_LIB_VIEWER_PROXY", raising=False)
+    monkeypatch.setenv("JUPYTERHUB_SERVICE_PREFIX", "/user/someone/")
+    has_proxy = importlib.util.find_spec("jupyter_server_proxy") is not None
+    assert viz.viewer_mode() == ("live" if has_proxy else "static")
+    viewer = viz.Viewer(load_robot("planar_2r"), live=True)
+    port = viz.current_server().web_port
+    assert viewer.url == f"/user/someone/proxy/{port}/scene/{viewer.scene_id}/"
+    monkeypatch.setenv("COURSE_LIB_VIEWER_PROXY", "direct")
+    assert viewer.url == f"http://127.0.0.1:{port}/scene/{viewer.scene_id}/"
     monkeypatch.delenv("JUPYTERHUB_SERVICE_PREFIX")
+    monkeypatch.setenv("COURSE_LIB_VIEWER_PROXY", "/lab/proxy/{port}")
+    assert viewer.url == f"/lab/proxy/{port}/scene/{viewer.scene_id}/"
+    monkeypatch.setenv("COURSE_LIB_VIEWER_PROXY", "/lab/proxy/")
+    with pytest.raises(ValueError, match="COURSE_LIB_VIEWER_PROXY"):
+        viewer.url
+    monkeypatch.delenv("COURSE_LIB_VIEWER_PROXY")
     monkeypatch.setenv("BINDER_SERVICE_HOST", "10.0.0.1")
-    assert viz.viewer_mode() == "static"
+    assert viz.viewer_mode() == ("live" if has_proxy else "static")
 
 
 def test_play_is_one_call(tmp_path, monkeypatch, server_env):
@@ -302,17 +331,82 @@ def test_play_is_one_call(tmp_path, monkeypatch, server_env):
 # ------------------------------------------------------------------------------------------ server
 
 
-def test_two_viewers_share_one_server(server_env):
-    robot = load_robot("puma600")
-    a = viz.Viewer(robot, live=True)
-    b = viz.Viewer(load_robot("irb140"), live=True, name="irb")
-    assert a.live and b.live
-    assert a.url == b.url and a.url.startswith("http://127.0.0.1:")
+def _server_scene(scene_id: str) -> list[dict]:
+    """The commands the server holds for one scene (what a browser opening its page receives)."""
+    import zmq
+
+    sock = zmq.Context.instance().socket(zmq.REQ)
+    sock.setsockopt(zmq.RCVTIMEO, 5000)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.connect(viz.current_server().zmq_url)
+    try:
+        sock.send_multipart([b"get_scene", scene_id.encode()])
+        return [_decode(c) for c in umsgpack.unpackb(sock.recv())]
+    finally:
+        sock.close(linger=0)
+
+
+def _server_frames(scene_id: str, name: str) -> dict[int, np.ndarray]:
+    out = {}
+    for cmd in _server_scene(scene_id):
+        m = re.fullmatch(rf"/meshcat/{name}/frame(\d+)", cmd["path"])
+        if cmd["type"] == "set_transform" and m:
+            out[int(m[1])] = np.array(cmd["matrix"]).reshape(4, 4).T
+    return out
+
+
+def test_two_viewers_share_one_server_and_never_a_scene(server_env):
+    """Viewers of different robots in one kernel: one server, one scene each, each keeps its robot."""
+    puma, irb = load_robot("puma600"), load_robot("irb140")
+    a = viz.Viewer(puma, live=True)
+    b = viz.Viewer(irb, live=True)             # same name: still its own scene
+    assert a.live and b.live and a.scene_id != b.scene_id
+    assert a.url != b.url and a.url.startswith("http://127.0.0.1:") and a.url.endswith(f"/scene/{a.scene_id}/")
     assert _our_servers() == [viz.current_server().pid]
-    c = viz.Viewer(robot, live=True)  # re-running a notebook cell
-    assert _our_servers() == [viz.current_server().pid] and c.url == a.url
+    q = np.full(6, 0.3)
+    b.show(q)                                   # moving b leaves a where it was
+    np.testing.assert_allclose(_server_frames(b.scene_id, "robot")[6], kinematics.link_frames(irb, q)[6], atol=1e-12)
+    np.testing.assert_allclose(_server_frames(a.scene_id, "robot")[6], kinematics.link_frames(puma, np.zeros(6))[6],
+                               atol=1e-12)
+    c = viz.Viewer(puma, live=True)  # re-running a notebook cell
+    assert _our_servers() == [viz.current_server().pid] and c.scene_id not in (a.scene_id, b.scene_id)
     page = urllib.request.urlopen(a.url, timeout=5).read().decode()
-    assert "main.min.js" in page
+    assert "main.min.js" in page and a.scene_id in page and "location.pathname" in page
+    js = urllib.request.urlopen(urllib.parse.urljoin(a.url, "../../static/main.min.js"), timeout=5).read()
+    assert len(js) > 500_000
+    a.close()                                   # a's page is gone, b's stays
+    with pytest.raises(urllib.error.HTTPError, match="404"):
+        urllib.request.urlopen(a.url or f"{viz.current_server().web_url}scene/{a.scene_id}/", timeout=5)
+    assert urllib.request.urlopen(b.url, timeout=5).status == 200
+
+
+def test_browser_websocket_gets_its_scene_only(server_env):
+    """What a page's websocket receives: its own scene first, then its own updates only."""
+    import asyncio
+
+    from tornado.websocket import websocket_connect
+
+    a = viz.Viewer(load_robot("puma600"), live=True, name="a")
+    b = viz.Viewer(load_robot("planar_2r"), live=True, name="b")
+    base = viz.current_server().web_url.replace("http://", "ws://")
+
+    async def first_messages(scene_id, n_after):
+        ws = await websocket_connect(f"{base}scene/{scene_id}/ws")
+        got = []
+        n_scene = len(_server_scene(scene_id))
+        for _ in range(n_scene):
+            got.append(_decode(await ws.read_message()))
+        b.show([0.4, 0.5])                      # an update of the other scene: never sent here
+        a.show(np.full(6, 0.1))
+        for _ in range(n_after):
+            got.append(_decode(await ws.read_message()))
+        ws.close()
+        return got
+
+    got = asyncio.run(first_messages(a.scene_id, 6))
+    assert all(m["path"].startswith(("/meshcat/a", "/Cameras", "/Axes", "/Grid")) for m in got if "path" in m)
+    assert any(m["path"].startswith("/meshcat/a/") for m in got) and not any("/meshcat/b" in m["path"] for m in got)
+    assert {m["path"] for m in got[-6:]} == {f"/meshcat/a/frame{k}" for k in range(1, 7)}
 
 
 def _non_loopback_address() -> str | None:
@@ -438,7 +532,7 @@ def test_server_survives_many_browser_connections(server_env):
     from tornado.websocket import websocket_connect
 
     viewer = viz.Viewer(load_robot("planar_2r"), live=True)
-    url = f"ws://127.0.0.1:{viz.current_server().web_port}/"
+    url = f"ws://127.0.0.1:{viz.current_server().web_port}/scene/{viewer.scene_id}/ws"
 
     async def churn(n):
         for _ in range(n):
@@ -455,9 +549,9 @@ def test_meshcat_is_imported_lazily_and_only_by_the_viewer():
             "assert 'meshcat' not in sys.modules, sorted(m for m in sys.modules if 'meshcat' in m)")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, timeout=60,
                    env={**os.environ, "PYTHONPATH": str(ROOT)})
-    importers = sorted(p.name for p in (ROOT / "course_lib").glob("*.py")
+    importers = sorted(str(p.relative_to(ROOT / "course_lib")) for p in (ROOT / "course_lib").rglob("*.py")
                        if re.search(r"^\s*(import meshcat|from meshcat)", p.read_text(), re.M))
-    assert set(importers) <= {"viz.py", "meshcat_server.py"}, importers
+    assert importers and set(importers) <= {"viz/transport.py", "meshcat_server.py"}, importers
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -476,40 +570,69 @@ def test_gravity_points_down_the_screen(name):
 
 def test_align_handles_opposite_directions():
     for u in ([0, -1, 0], [0, 1, 0], [1, 0, 0], [0.3, -0.2, 0.9]):
-        R = viz._align_y(u)
+        R = viz.align_y(u)
         np.testing.assert_allclose(R @ [0, 1, 0], np.asarray(u) / np.linalg.norm(u), atol=1e-12)
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0)
 
 
-def _server_visibility() -> dict[str, bool]:
-    """The last 'visible' property of every node in the server's scene (what a browser applies)."""
-    import zmq
-
-    sock = zmq.Context.instance().socket(zmq.REQ)
-    sock.setsockopt(zmq.RCVTIMEO, 5000)
-    sock.setsockopt(zmq.LINGER, 0)
-    sock.connect(viz.current_server().zmq_url)
-    try:
-        sock.send(b"get_scene")
-        page = sock.recv().decode()
-    finally:
-        sock.close(linger=0)
-    visible = {}
-    for blob in re.findall(r"base64,([A-Za-z0-9+/=]+)\"", page):
-        cmd = _decode(base64.b64decode(blob))
-        if cmd["type"] == "set_property" and cmd["property"] == "visible":
-            visible[cmd["path"]] = cmd["value"]
-    return visible
+# ------------------------------------------------------------------------------------------ snapshot
 
 
-def test_the_live_page_shows_the_viewer_used_last(server_env):
-    robot = load_robot("puma600")
-    a = viz.Viewer(robot, live=True, name="a")
-    b = viz.Viewer(load_robot("irb140"), live=True, name="b")
-    assert _server_visibility() == {"/meshcat/a": False, "/meshcat/b": True}
-    a.show(np.full(6, 0.2))
-    assert _server_visibility() == {"/meshcat/a": True, "/meshcat/b": False}
-    b.animate(_result(b.robot, 11, 1.0))
-    assert _server_visibility() == {"/meshcat/a": False, "/meshcat/b": True}
-    assert not any(p.startswith("/meshcat/a/") for p in b.scene_paths())  # b's own export holds b only
+def _png_rgb(png: bytes) -> np.ndarray:
+    import io
+
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+
+
+@pytest.mark.parametrize("name", ["puma600", "irb140", "planar_2r"])
+def test_snapshot_draws_the_tool_where_the_camera_sees_it(name):
+    """The PNG's red tool sphere sits where the camera projection of the last frame's origin falls."""
+    from course_lib.viz.snapshot import project
+
+    robot = load_robot(name)
+    q = np.random.default_rng(3).uniform(-1, 1, robot.n)
+    viewer = viz.Viewer(robot, live=False, q=q)
+    png = viewer.snapshot_png(size=(640, 400))
+    assert png.startswith(b"\x89PNG") and len(png) < 200_000
+    rgb = _png_rgb(png)
+    assert rgb.shape == (400, 640, 3)
+    tool = viz.gravity_up_rotation(robot) @ viewer.frames_T[-1][:3, 3]
+    (x, y), = project(tool[None, :], *viewer.camera)[0]
+    col, row = int(round(320 + 200 * x)), int(round(200 - 200 * y))
+    patch = rgb[row - 2:row + 3, col - 2:col + 3].reshape(-1, 3)
+    red = np.array([0xD6, 0x27, 0x28]) / 255
+    assert np.min(np.linalg.norm(patch - red, axis=1)) < 0.1, f"no tool red at pixel ({col}, {row})"
+
+
+def test_camera_frames_the_arm():
+    """At load the arm spans at least half the view's height and stays inside it (projected extent)."""
+    from course_lib.viz.geometry import world_points
+    from course_lib.viz.snapshot import project
+
+    for name in ROBOTS:
+        robot = load_robot(name)
+        viewer = viz.Viewer(robot, live=False)
+        xy, depth = project(world_points(robot, viewer.frames_T), *viewer.camera)
+        assert np.all(depth > 0)
+        height = np.ptp(xy[:, 1]) / 2            # fraction of the view's height
+        assert 0.5 <= height <= 1.0 and np.all(np.abs(xy[:, 1]) <= 1.0), (name, height)
+        assert np.all(np.abs(xy[:, 0]) <= 1.6), name
+
+
+def test_live_output_keeps_a_snapshot_and_hides_the_page_until_it_connects(server_env):
+    puma = viz.Viewer(load_robot("puma600"), live=True, name="puma")
+    irb = viz.Viewer(load_robot("irb140"), live=True, name="irb")
+    outputs = {v.scene_id: v.display().data for v in (puma, irb)}
+    for viewer in (puma, irb):
+        page = outputs[viewer.scene_id]
+        assert len(page) < 200_000
+        assert "run the cell to make it live" in page and 'src="data:image/png;base64,' in page
+        assert f'src="{viewer.url}"' in page and "visibility: hidden" in page
+        assert f'data-scene="{viewer.scene_id}"' in page and "courseLibViewer" in page
+    a, b = (_png_rgb(base64.b64decode(re.search(r"base64,([A-Za-z0-9+/=]+)", p)[1])) for p in outputs.values())
+    assert np.mean(np.abs(a - b) > 0.1) > 0.01, "the PUMA and IRB 140 snapshots look the same"
+    static = viz.Viewer(load_robot("planar_2r"), live=False).html()
+    assert "<iframe" not in static and "run the cell to make it live" in static

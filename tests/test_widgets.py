@@ -79,6 +79,48 @@ def test_sliders_on_the_grid_and_set_q():
     assert "JointSliders of 'PUMA 600" in repr(panel)
 
 
+class FakeClock:
+    """A clock for ``JointSliders(clock=...)``: every update (two readings, start and end) takes ``cost`` s."""
+
+    def __init__(self, cost=0.0):
+        self.t, self.cost, self._inside = 0.0, cost, False
+
+    def __call__(self):
+        if self._inside:
+            self.t += self.cost
+        self._inside = not self._inside
+        return self.t
+
+
+def test_sliders_adapt_in_both_directions():
+    """Slow updates coalesce (update on release); quick ones bring continuous updates back, every time."""
+    robot = load_robot("planar_2r")
+    clock = FakeClock(0.002)
+    panel = JointSliders(robot, viewer=viz.Viewer(robot, live=False), scene=False, budget_s=0.05, clock=clock)
+    values = iter(np.arange(1, 400) * panel.sliders[0].step)
+
+    def drag(n, cost):
+        clock.cost = cost
+        states = []
+        for _ in range(n):
+            panel.sliders[0].value = float(next(values))
+            states.append(panel.throttled)
+        return states
+
+    assert drag(10, 0.002) == [False] * 10 and all(s.continuous_update for s in panel.sliders)
+    assert panel.latencies[-1] == pytest.approx(0.002)
+    slow = drag(5, 0.2)
+    assert slow == [False, False, True, True, True]       # median of the last five: one stall is not enough
+    assert not any(s.continuous_update for s in panel.sliders)
+    quick = drag(5, 0.002)
+    assert quick == [True, True, False, False, False]     # back to continuous once quick again
+    assert all(s.continuous_update for s in panel.sliders)
+    assert drag(1, 0.2) == [False]                        # a single stall does not switch
+    assert drag(5, 0.04)[-1] is False                     # between half the budget and the budget: unchanged
+    assert drag(5, 0.2)[-1] is True and drag(5, 0.03)[-1] is True  # not quick enough to switch back (hysteresis)
+    assert drag(5, 0.01)[-1] is False
+
+
 def test_slow_redraws_switch_to_update_on_release():
     robot = load_robot("planar_2r")
     fast = JointSliders(robot, viewer=viz.Viewer(robot, live=False), scene=False, budget_s=float("inf"))
@@ -105,7 +147,7 @@ def test_live_slider_updates(clean_server):
     """The number the issue asks for: slider -> live meshcat scene, measured here and printed."""
     robot = load_robot("puma600")
     panel = JointSliders(robot, viewer=viz.Viewer(robot, live=True))
-    assert panel.viewer.live and panel.viewer.url in panel._scene.value
+    assert panel.viewer.live and panel.viewer.url in panel._scene.value and "run the cell to make it live" in panel._scene.value
     grid = np.arange(-60, 61, 3) * panel.sliders[0].step
     for i in (0, 1, 2, 4):
         for v in grid:
@@ -120,3 +162,22 @@ def test_frame_table_html():
     T = kinematics.link_frames(robot, np.zeros(6))
     text = frame_table_html(T, kinematics.rpy_angles(T[-1]))
     assert text.count("<tr>") == 8 and "psi_x" in text
+
+
+def test_sliders_drive_only_their_viewer(clean_server):
+    """Two panels in one kernel, PUMA and IRB 140: a slider moves its own viewer's scene and no other."""
+    puma, irb = load_robot("puma600"), load_robot("irb140")
+    a = JointSliders(puma, viewer=viz.Viewer(puma, live=True, name="puma"))
+    b = JointSliders(irb, viewer=viz.Viewer(irb, live=True, name="irb"))
+    assert a.viewer.scene_id != b.viewer.scene_id and a.viewer.url in a._scene.value and b.viewer.url in b._scene.value
+    before_b = b.viewer.frames_T.copy()
+    sent = []
+    request = b.viewer._window.request            # what b's window sends to the server
+    b.viewer._window.request = lambda frames: (sent.append(frames), request(frames))[1]
+    a.sliders[1].value = float(np.round(0.7 / a.sliders[1].step) * a.sliders[1].step)
+    assert sent == [] and np.array_equal(b.viewer.frames_T, before_b)
+    _agrees_with_kinematics(puma, a)
+    b.sliders[2].value = float(np.round(-0.4 / b.sliders[2].step) * b.sliders[2].step)
+    assert sent and all(f[-1] == b.viewer.scene_id.encode() for f in sent)
+    _agrees_with_kinematics(irb, b)
+    np.testing.assert_allclose(a.q[1], a.sliders[1].value)

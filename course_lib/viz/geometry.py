@@ -1,0 +1,258 @@
+"""Scene geometry of a robot arm: what the viewer draws, each piece fixed to a DH frame.
+
+Pure numpy (no meshcat): the same items are sent to meshcat by
+:mod:`course_lib.viz.display` and drawn by matplotlib in the snapshot
+(:mod:`course_lib.viz.snapshot`).
+
+What is drawn (every length scales with the arm's size, :func:`arm_scale`):
+
+* a cylinder along every joint axis (orange), fixed to the link before the joint;
+* the links as solids along the DH common normals: frame ``i-1``'s origin to
+  the joint origin (the modified convention's ``a_{i-1}``), then along the joint
+  axis by ``d_i``, then along ``x_i`` by ``a_i`` to frame ``i``'s origin
+  (standard convention, Son 1993 eq 2.2); a zero length draws nothing;
+* optionally the frame triads (x red, y green, z blue) of frames 0..n, the
+  centres of mass (yellow spheres, volume proportional to the mass) and a
+  payload (a purple cube at its point in the last frame);
+* a grey base disc under frame 0 and a red sphere at the last frame's origin.
+
+Examples
+--------
+>>> from course_lib import load_robot
+>>> items = scene_items(load_robot("planar_2r"))
+>>> sorted({it.kind for it in items})
+['cylinder', 'sphere']
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["COLORS", "Item", "arm_scale", "gravity_up_rotation", "align_y", "scene_items", "camera_view",
+           "world_points"]
+
+#: Colours (0xRRGGBB) of the scene.
+COLORS = {"joint": 0xFF8C00, "link": (0x4682B4, 0x2E8B57), "base": 0x808080, "tool": 0xD62728,
+          "com": 0xFFD700, "payload": 0x8E44AD, "x": 0xE41A1C, "y": 0x4DAF4A, "z": 0x377EB8}
+#: The direction the camera looks from (world frame, gravity down -z), before scaling.
+VIEW_FROM = np.array([1.1, -1.1, 0.8])
+#: meshcat's camera: vertical field of view [deg].
+FOV_DEG = 75.0
+
+
+def arm_scale(robot) -> float:
+    """Characteristic length of an arm [m]: the sum of its DH lengths ``|a_i| + |d_i|`` (1 m if zero).
+
+    Every drawn size is a multiple of it (link radius ``0.035 * arm_scale``).
+    """
+    length = sum(abs(ln.a) + abs(ln.d) for ln in robot.links)
+    return length if length > 0 else 1.0
+
+
+def gravity_up_rotation(robot) -> np.ndarray:
+    """The rotation (3x3) applied to the whole drawing so that the robot's gravity points down (-z).
+
+    Identity for arms with gravity along -z0 (PUMA 600, IRB 140) or without
+    gravity; the planar arm (gravity along -y0) is turned upright.
+    """
+    g = np.asarray(robot.gravity, dtype=float)
+    if not np.any(g):
+        return np.eye(3)
+    return align_y([0.0, 0.0, 1.0], start=-g)
+
+
+def align_y(u, start=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """The smallest rotation (3x3) taking ``start`` (default +y, the axis of a meshcat cylinder) to u."""
+    y = np.asarray(start, dtype=float) / np.linalg.norm(start)
+    u = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    v = np.cross(y, u)
+    c = float(np.dot(y, u))
+    if np.linalg.norm(v) < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        w = np.eye(3)[np.argmin(np.abs(y))]        # any axis perpendicular to y: turn half a turn about it
+        w = w - np.dot(w, y) * y
+        w /= np.linalg.norm(w)
+        return 2.0 * np.outer(w, w) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+def _pose(R=None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+@dataclass(frozen=True)
+class Item:
+    """One drawn solid: a ``kind`` of ``size`` and ``color`` at ``pose`` in frame ``frame``."""
+
+    frame: int          # node index k: drawn in frame k (0 = base)
+    name: str           # node name below the frame
+    kind: str           # "cylinder", "sphere", "box"
+    size: tuple         # cylinder (height, radius); sphere (radius,); box (lx, ly, lz)
+    color: int
+    pose: np.ndarray    # 4x4 in frame k
+
+
+def _segment(frame, name, p0, p1, radius, color):
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    length = float(np.linalg.norm(p1 - p0))
+    if length < 1e-9:
+        return []
+    return [Item(frame, name, "cylinder", (length, radius), color, _pose(align_y(p1 - p0), (p0 + p1) / 2))]
+
+
+def scene_items(robot, frames: bool = True, com: bool = True, payload=None) -> list[Item]:
+    """Everything drawn for a robot, each item in the frame it is fixed to.
+
+    Parameters
+    ----------
+    robot : Robot
+    frames : bool
+        Draw the triads of frames 0..n.
+    com : bool
+        Draw a sphere at every link's centre of mass (massless links: none).
+    payload : (mass, point) or None
+        A payload of ``mass`` [kg] at ``point`` in the last frame [m] (point
+        None: the last link's centre of mass, as :meth:`Robot.with_payload`).
+
+    Returns
+    -------
+    list of items with ``frame``, ``name``, ``kind``, ``size``, ``color``, ``pose``.
+    """
+    P = robot.packed
+    L = arm_scale(robot)
+    r = 0.035 * L
+    items: list[Item] = [Item(0, "base", "cylinder", (0.5 * r, 3.0 * r), COLORS["base"],
+                                _pose(align_y([0.0, 0.0, 1.0]), (0.0, 0.0, -0.25 * r)))]
+    for i, ln in enumerate(robot.links):
+        color = COLORS["link"][i % 2]
+        axis_prev = P.R_pre[i][:, 2]
+        items.append(Item(i, f"joint{i + 1}", "cylinder", (4.0 * r, 1.4 * r), COLORS["joint"],
+                           _pose(align_y(axis_prev), P.p_pre[i])))
+        # frame i-1 origin -> joint origin (modified DH: a_{i-1} along x_{i-1}), fixed to link i-1
+        items += _segment(i, f"link{i + 1}_a", np.zeros(3), P.p_pre[i], r, COLORS["link"][(i + 1) % 2])
+        # joint origin -> along the joint axis by d -> frame i origin, fixed to link i
+        corner = P.p_joint[i] + ln.d * P.axis[i]
+        items += _segment(i + 1, f"link{i + 1}_d", P.p_joint[i], corner, r, color)
+        items += _segment(i + 1, f"link{i + 1}", corner, np.zeros(3), r, color)
+    n = robot.n
+    items.append(Item(n, "origin", "sphere", (1.3 * r,), COLORS["tool"], _pose()))
+    if frames:
+        h = 3.0 * r
+        for k in range(n + 1):
+            for j, axis in enumerate("xyz"):
+                e = np.zeros(3)
+                e[j] = h
+                items += _segment(k, f"triad_{axis}", np.zeros(3), e, 0.12 * r, COLORS[axis])
+    if com:
+        masses = P.mass
+        mmax = float(masses.max()) if masses.size and masses.max() > 0 else 1.0
+        for i in range(n):
+            if masses[i] > 0:
+                radius = max(0.5, 1.4 * (masses[i] / mmax) ** (1 / 3)) * r
+                items.append(Item(i + 1, "com", "sphere", (radius,), COLORS["com"], _pose(p=P.com[i])))
+    if payload is not None:
+        mass, point = _check_payload(robot, payload)
+        side = 2.5 * r * max(0.4, min(1.5, (mass / max(float(P.mass.sum()), 1e-12) * 20) ** (1 / 3)))
+        items.append(Item(n, "payload", "box", (side, side, side), COLORS["payload"], _pose(p=point)))
+    return items
+
+
+def _check_payload(robot, payload):
+    try:
+        mass, point = payload
+    except (TypeError, ValueError):
+        raise ValueError(f"payload must be (mass [kg], point [m] in the last frame or None), got {payload!r}") from None
+    mass = float(mass)
+    if not np.isfinite(mass) or mass < 0:
+        raise ValueError(f"payload mass must be a finite number >= 0 kg, got {mass!r}")
+    p = np.asarray(robot.links[-1].com if point is None else point, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"payload point must be 3 finite numbers [m] in the last frame, got {point!r}")
+    return mass, p
+
+
+def _geometry(item):
+    g = _meshcat().geometry
+    if item.kind == "cylinder":
+        geom = g.Cylinder(float(item.size[0]), float(item.size[1]))
+    elif item.kind == "sphere":
+        geom = g.Sphere(float(item.size[0]))
+    else:
+        geom = g.Box([float(s) for s in item.size])
+    return geom, g.MeshLambertMaterial(color=item.color)
+
+
+
+
+def world_points(robot, frames_T: np.ndarray, items=None) -> np.ndarray:
+    """World coordinates (gravity down -z) of every item's centre and both ends of every cylinder, shape (M, 3).
+
+    ``frames_T`` is one pose's link frames, shape (n+1, 4, 4), or several poses', shape (F, n+1, 4, 4).
+    """
+    frames_T = np.asarray(frames_T, dtype=float)
+    if frames_T.ndim == 4:
+        return np.vstack([world_points(robot, T, items) for T in frames_T])
+    R = gravity_up_rotation(robot)
+    items = scene_items(robot) if items is None else items
+    pts = []
+    for it in items:
+        W = frames_T[it.frame] @ it.pose
+        if it.kind == "cylinder":
+            half = 0.5 * it.size[0] * W[:3, 1]
+            pts += [W[:3, 3] - half, W[:3, 3] + half]
+        else:
+            pts.append(W[:3, 3])
+    return np.asarray(pts) @ R.T
+
+
+def camera_view(robot, frames_T: np.ndarray, fill: float = 0.75):
+    """Where the camera looks at and from so that the arm fills ``fill`` of the view's height.
+
+    ``frames_T``: the link frames of one pose (n+1, 4, 4) or of several (F, n+1, 4, 4), all in view.
+
+    The camera looks at the centre of the arm's bounding box (world frame, gravity
+    down) from the direction :data:`VIEW_FROM`, at the distance where the arm's
+    height spans ``fill`` of meshcat's vertical field of view (:data:`FOV_DEG`),
+    or nearer where its width would leave a view 1.6 times wider than high.
+
+    Returns
+    -------
+    target, offset : ndarray, shape (3,)
+        The point looked at [m] and the camera's position relative to it [m].
+    """
+    if not 0 < fill <= 1:
+        raise ValueError(f"fill must be in (0, 1], got {fill!r}")
+    pts = world_points(robot, frames_T)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = 0.5 * (lo + hi)
+    d = VIEW_FROM / np.linalg.norm(VIEW_FROM)
+    right = np.cross(-d, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -d)
+    tan = np.tan(np.radians(FOV_DEG) / 2)
+
+    def extent(target, distance):
+        rel = pts - (target + distance * d)
+        depth = -(rel @ d)
+        x, y = (rel @ right) / (depth * tan), (rel @ up) / (depth * tan)
+        return x, y, max(np.ptp(y) / 2 / fill, np.ptp(x) / 2 / 1.52)
+
+    size = float(np.max(np.linalg.norm(pts - target, axis=1))) + 1e-3
+    distance = 4.0 * size
+    for _ in range(6):  # perspective: the distance where the arm fills the view, then centre it
+        near = float(np.max((pts - target) @ d)) + 0.4 * size   # the camera keeps away from every point
+        lo, hi = near, near + 40.0 * size
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if extent(target, mid)[2] > 1.0 else (lo, mid)
+        distance = hi
+        x, y, _ = extent(target, distance)
+        target = target + (0.5 * (y.max() + y.min()) * up + 0.5 * (x.max() + x.min()) * right) * distance * tan
+    return target, distance * d

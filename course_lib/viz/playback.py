@@ -1,0 +1,139 @@
+"""Playback controls for a run shown in a viewer: play/pause, a time slider and a speed choice (ipywidgets).
+
+:class:`Playback` holds a trajectory resampled at ``fps`` frames per second of
+simulated time; an ``ipywidgets.Play`` steps the frame index, a slider linked to
+it (``jslink``, in the browser) shows and sets the time, and every change of the
+index redraws the viewer at that frame (:meth:`course_lib.viz.Viewer.show`).  It
+always starts paused at t = 0.
+
+Examples
+--------
+>>> import numpy as np
+>>> from types import SimpleNamespace
+>>> from course_lib import load_robot
+>>> from course_lib.viz import Viewer
+>>> robot = load_robot("planar_2r")
+>>> viewer = Viewer(robot, live=False)
+>>> run = SimpleNamespace(t=np.linspace(0, 1, 11), q=np.outer(np.linspace(0, 1, 11), [1.0, -1.0]))
+>>> controls = Playback(viewer, run, fps=10)
+>>> controls.play.value, controls.play.playing
+(0, False)
+>>> controls.seek(1.0); viewer.q
+array([ 1., -1.])
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Playback", "resample", "SPEEDS"]
+
+#: Playback speeds offered (multiples of real time).
+SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+#: Shortest interval between two frames the browser is asked for [ms].
+MIN_INTERVAL_MS = 20
+
+
+def resample(t, q, fps: float, max_frames: int):
+    """A trajectory ``(t, q)`` at ``fps`` frames per second (linear interpolation), at most ``max_frames``.
+
+    Returns ``(tf, qf)``: times [s] shape (F,), poses shape (F, n); a single sample gives one frame.
+    """
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
+    if int(max_frames) < 2:
+        raise ValueError(f"max_frames must be >= 2, got {max_frames!r}")
+    duration = float(t[-1] - t[0])
+    frames = int(min(max_frames, max(2, np.floor(duration * fps + 1e-9) + 1))) if duration > 0 else 1
+    if frames == 1:
+        return np.asarray(t[:1], float), np.asarray(q[:1], float)
+    tf = np.linspace(t[0], t[-1], frames)
+    qf = np.column_stack([np.interp(tf, t, q[:, j]) for j in range(q.shape[1])])
+    return tf, qf
+
+
+class Playback:
+    """Play/pause, time slider and speed under a viewer, stepping it through a resampled run.
+
+    Parameters
+    ----------
+    viewer : course_lib.viz.Viewer
+    result : object with ``t`` (N,) [s] and ``q`` (N, n) [rad]
+    fps : float
+        Frames per second of simulated time.
+    max_frames : int
+        Upper bound on the frames (longer runs get fewer frames per second).
+
+    Attributes
+    ----------
+    t, q : ndarray
+        The frames' times [s], shape (F,), and poses [rad], shape (F, n).
+    play : ipywidgets.Play
+        The frame index; starts paused at 0.
+    slider : ipywidgets.IntSlider
+        The same index (linked in the browser), labelled with the time.
+    speed : ipywidgets.Dropdown
+        Multiple of real time (:data:`SPEEDS`).
+    widget : ipywidgets.HBox
+        Everything, ready to display.
+    """
+
+    def __init__(self, viewer, result, fps: float = 30.0, max_frames: int = 600):
+        import ipywidgets as w
+
+        from .display import check_result
+
+        t, q = check_result(result, viewer.robot.n)
+        self.viewer = viewer
+        self.t, self.q = resample(t, q, fps, max_frames)
+        last = len(self.t) - 1
+        self.rate = last / float(self.t[-1] - self.t[0]) if last else float(fps)  # frames per simulated second
+        self.play = w.Play(value=0, min=0, max=last, step=1, interval=self._interval(1.0), repeat=False,
+                           description="play", layout=w.Layout(width="auto"))
+        self.slider = w.IntSlider(value=0, min=0, max=last, step=1, readout=False, description="time",
+                                  continuous_update=True, layout=w.Layout(flex="1 1 auto", min_width="200px"))
+        self.label = w.Label(layout=w.Layout(min_width="150px"))
+        self.speed = w.Dropdown(options=[(f"{s:g} x", s) for s in SPEEDS], value=1.0, description="speed",
+                                style={"description_width": "initial"}, layout=w.Layout(width="130px"))
+        w.jslink((self.play, "value"), (self.slider, "value"))
+        self.play.observe(self._on_frame, names="value")
+        self.slider.observe(self._on_frame, names="value")
+        self.speed.observe(self._on_speed, names="value")
+        self.widget = w.HBox([self.play, self.slider, self.label, self.speed],
+                             layout=w.Layout(width="100%", align_items="center"))
+        self.frame = -1
+        self.goto(0)
+
+    def _interval(self, speed: float) -> int:
+        return max(MIN_INTERVAL_MS, int(round(1000.0 / (self.rate * speed))))
+
+    def _on_speed(self, change) -> None:
+        speed = float(change["new"])
+        interval = 1000.0 / (self.rate * speed)
+        # faster than one frame per MIN_INTERVAL_MS: skip frames instead
+        self.play.step = max(1, int(np.ceil(MIN_INTERVAL_MS / interval)))
+        self.play.interval = self._interval(speed / self.play.step)
+
+    def _on_frame(self, change) -> None:
+        self.goto(int(change["new"]))
+
+    def goto(self, frame: int) -> None:
+        """Show frame ``frame`` (0 .. F-1) in the viewer and on the controls."""
+        frame = int(np.clip(frame, 0, len(self.t) - 1))
+        if frame == self.frame:
+            return
+        self.frame = frame
+        self.viewer.show(self.q[frame])
+        self.label.value = f"t = {self.t[frame] - self.t[0]:.2f} s of {self.t[-1] - self.t[0]:.2f} s"
+        if self.play.value != frame:
+            self.play.value = frame
+        if self.slider.value != frame:
+            self.slider.value = frame
+
+    def seek(self, time_s: float) -> None:
+        """Show the frame nearest to ``time_s`` seconds after the run's start."""
+        self.goto(int(np.argmin(np.abs(self.t - self.t[0] - float(time_s)))))
+
+    def _ipython_display_(self):
+        from IPython.display import display
+
+        display(self.widget)

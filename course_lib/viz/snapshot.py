@@ -1,0 +1,126 @@
+"""A still image of a viewer's scene: the same solids in the same frames, drawn by matplotlib as a PNG.
+
+The live meshcat page needs its kernel; a notebook saved and reopened later (or
+exported to HTML) shows this snapshot instead.  The drawing is a perspective view
+from the viewer's camera (:func:`course_lib.viz.geometry.camera_view`): every
+cylinder a thick line, every sphere a disc, nearest last.  Only matplotlib's Agg
+canvas is used (no pyplot), so the notebook's own figures are not touched.
+
+Examples
+--------
+>>> import numpy as np
+>>> from course_lib import load_robot, kinematics
+>>> robot = load_robot("planar_2r")
+>>> png = snapshot_png(robot, kinematics.link_frames(robot, np.zeros(2)))
+>>> png[:8] == b"\\x89PNG\\r\\n\\x1a\\n" and len(png) < 200_000
+True
+"""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from .geometry import FOV_DEG, camera_view, gravity_up_rotation, scene_items
+
+__all__ = ["snapshot_png", "project"]
+
+#: Background of the snapshot (meshcat's sky blue, top of its gradient).
+BACKGROUND = "#87cefa"
+
+
+def project(points: np.ndarray, target: np.ndarray, offset: np.ndarray):
+    """Perspective projection of world points seen from ``target + offset`` looking at ``target``.
+
+    Returns
+    -------
+    xy : ndarray, shape (M, 2)
+        Image coordinates in units of the half-height of the view (``y`` up).
+    depth : ndarray, shape (M,)
+        Distance along the viewing direction [m] (larger is farther).
+    """
+    eye = np.asarray(target, float) + np.asarray(offset, float)
+    forward = -np.asarray(offset, float) / np.linalg.norm(offset)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = np.asarray(points, float) - eye
+    depth = rel @ forward
+    scale = 1.0 / (np.maximum(depth, 1e-6) * np.tan(np.radians(FOV_DEG) / 2))
+    return np.column_stack([(rel @ right) * scale, (rel @ up) * scale]), depth
+
+
+def _hex(color: int) -> str:
+    return f"#{int(color):06x}"
+
+
+def snapshot_png(robot, frames_T: np.ndarray, items=None, view=None, size=(640, 400), title=None) -> bytes:
+    """PNG bytes of the arm at the link frames ``frames_T`` (shape (n+1, 4, 4), ``T_0_k``).
+
+    Parameters
+    ----------
+    robot : Robot
+    frames_T : ndarray, shape (n+1, 4, 4)
+    items : list of scene items, optional
+        What to draw (default :func:`course_lib.viz.geometry.scene_items`).
+    view : (target, offset), optional
+        The camera (default :func:`course_lib.viz.geometry.camera_view` of this pose).
+    size : (width, height)
+        Pixels.
+    title : str, optional
+        A line written in the top-left corner.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    frames_T = np.asarray(frames_T, dtype=float)
+    if frames_T.shape != (robot.n + 1, 4, 4) or not np.all(np.isfinite(frames_T)):
+        raise ValueError(f"frames_T must be {robot.n + 1} finite 4x4 transforms, got shape {frames_T.shape}")
+    items = scene_items(robot) if items is None else items
+    target, offset = camera_view(robot, frames_T) if view is None else view
+    R = gravity_up_rotation(robot)
+    w, h = size
+    dpi = 100
+    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor=BACKGROUND)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_facecolor(BACKGROUND)
+    aspect = w / h
+    ax.set_xlim(-aspect, aspect)
+    ax.set_ylim(-1, 1)
+    ax.set_axis_off()
+    pt_per_unit = 0.5 * h * 72.0 / dpi           # points per half-height unit of the image
+    # the ground grid (z = 0, 10 cm lines, meshcat draws one too)
+    g = np.arange(-1.0, 1.0001, 0.1)
+    for v in g:
+        for a, b in (([v, -1, 0], [v, 1, 0]), ([-1, v, 0], [1, v, 0])):
+            xy, depth = project(np.array([a, b], float), target, offset)
+            if np.all(depth > 0):
+                ax.plot(xy[:, 0], xy[:, 1], color="#6f9fbf", lw=0.5, zorder=0)
+    shapes = []
+    for it in items:
+        W = frames_T[it.frame] @ it.pose
+        centre = R @ W[:3, 3]
+        if it.kind == "cylinder":
+            half = 0.5 * it.size[0] * (R @ W[:3, 1])
+            pts = np.array([centre - half, centre + half])
+            radius = it.size[1]
+        else:
+            pts = centre[None, :]
+            radius = it.size[0] if it.kind == "sphere" else 0.5 * it.size[0]
+        xy, depth = project(pts, target, offset)
+        if np.any(depth <= 0):
+            continue
+        width_pt = 2 * radius / (float(depth.mean()) * np.tan(np.radians(FOV_DEG) / 2)) * pt_per_unit
+        shapes.append((float(depth.mean()), it.kind, xy, max(width_pt, 0.5), _hex(it.color)))
+    for z, (depth, kind, xy, width_pt, color) in enumerate(sorted(shapes, key=lambda s: -s[0])):
+        if kind == "cylinder":
+            ax.plot(xy[:, 0], xy[:, 1], color=color, lw=width_pt, solid_capstyle="butt", zorder=1 + z)
+        else:
+            ax.scatter(xy[:, 0], xy[:, 1], s=width_pt ** 2, color=color, marker="o" if kind == "sphere" else "s",
+                       zorder=1 + z, linewidths=0)
+    if title:
+        ax.text(-aspect + 0.03, 0.95, title, va="top", ha="left", fontsize=9, color="#10203a", zorder=10_000)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, facecolor=BACKGROUND)
+    return buf.getvalue()
