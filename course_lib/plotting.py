@@ -1,13 +1,45 @@
 """Matplotlib plots of simulation results (the only plotting the notebooks need; matplotlib only).
 
 Every function draws on a given ``ax`` (or a new figure) and returns the axes,
-so notebooks can compose panels.  Units on every axis label.
+so notebooks can compose panels.  Units on every axis label, a legend on every
+plot of several curves.  :func:`describe_time` and :func:`describe_value` turn a
+missing result (``nan``, ``inf``) into words, so that none reaches a student.
+
+Examples
+--------
+>>> describe_time(1.234, missing="did not settle within 5 s")
+'1.23 s'
+>>> describe_time(float("nan"), missing="did not settle within 5 s")
+'did not settle within 5 s'
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_joints", "plot_energy", "plot_convergence", "plot_separation"]
+__all__ = ["plot_joints", "plot_joint_errors", "plot_energy", "plot_convergence", "plot_separation", "describe_time",
+           "describe_value"]
+
+
+def describe_value(value, missing: str, fmt: str = ".3g", unit: str = "") -> str:
+    """``value`` formatted with ``fmt`` and ``unit`` when it is a finite number, else the words ``missing``.
+
+    ``missing`` says what happened instead, e.g. ``"did not settle within 5 s"`` or
+    ``"bounded for the whole run"``; ``None`` counts as missing too.
+    """
+    if not isinstance(missing, str) or not missing:
+        raise ValueError(f"missing must be a non-empty text saying what happened instead, got {missing!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return missing
+    if not np.isfinite(x):
+        return missing
+    return f"{x:{fmt}}" + (f" {unit}" if unit else "")
+
+
+def describe_time(value, missing: str, fmt: str = ".2f") -> str:
+    """A time in seconds (``"1.23 s"``), or ``missing`` when there is none (``nan``, ``inf``, ``None``)."""
+    return describe_value(value, missing, fmt=fmt, unit="s")
 
 
 def _axes(ax):
@@ -25,6 +57,22 @@ def plot_joints(result, ax=None, joints=None, title=None):
         ax.plot(result.t, result.q[:, j], label=f"q{j + 1}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("q [rad]")
+    ax.legend(loc="best", ncol=3, fontsize="small")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_joint_errors(t, error, ax=None, title=None, ylabel="q - q_ref [rad]"):
+    """Per-joint errors ``error[:, j]`` against time ``t`` [s], one labelled curve per joint (e1..en)."""
+    ax = _axes(ax)
+    error = np.asarray(error, dtype=float)
+    if error.ndim != 2 or error.shape[0] != np.size(t):
+        raise ValueError(f"error must have shape ({np.size(t)}, n) to match t, got shape {error.shape}")
+    for j in range(error.shape[1]):
+        ax.plot(t, error[:, j], label=f"joint {j + 1}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
     ax.legend(loc="best", ncol=3, fontsize="small")
     if title:
         ax.set_title(title)
