@@ -45,8 +45,11 @@ $(DEV_STAMP): pyproject.toml | $(VENV_CFG)
 	touch $@ $(RUNTIME_STAMP) && \
 	echo "[time] install dev deps: $$(( $$(date +%s) - start )) s"
 
+# Saved notebooks keep the widgets' still fallbacks (viewer snapshots), not dead widget views.
+LAB_ARGS := --ContentsManager.pre_save_hook=course_lib.viz.saving.pre_save_hook
+
 lab: $(RUNTIME_STAMP)
-	$(BIN)/jupyter lab $(ALLOW_ROOT) notebooks
+	$(BIN)/jupyter lab $(ALLOW_ROOT) $(LAB_ARGS) notebooks
 
 # Unit tests and doctests: testpaths and addopts come from pyproject.toml.
 # Exit code 5 (nothing collected) is a failure here: the suite can never be empty.

@@ -205,10 +205,19 @@ class JointSliders:
         with self._scene:
             display(self.viewer.display())
 
-    def _ipython_display_(self):
-        from IPython.display import display
+    def fallback_html(self) -> str:
+        """What a saved notebook shows of the panel without its kernel: the snapshot, the table, a note."""
+        scene = self.viewer.html(live=False) if self._scene is not None else ""
+        q = ", ".join(f"{v:+.3f}" for v in self.q)
+        return (f"<div>{scene}<p style='font-family: monospace'>q = ({q}) rad</p>{self.table.value}"
+                "<p style='font-size: small'>Joint sliders: run the cell to use them.</p></div>")
 
-        display(self.widget)
+    def _repr_mimebundle_(self, **kwargs):
+        """The live widget, with :meth:`fallback_html` for a notebook reopened without its kernel."""
+        bundle = dict(self.widget._repr_mimebundle_(**kwargs) or {})
+        bundle["text/html"] = self.fallback_html()
+        bundle["text/plain"] = f"Joint sliders: run the cell to use them. {self!r}"
+        return bundle
 
     def __repr__(self) -> str:
         q = ", ".join(f"{v:.3f}" for v in self.q)

@@ -181,3 +181,41 @@ def test_sliders_drive_only_their_viewer(clean_server):
     assert sent and all(f[-1] == b.viewer.scene_id.encode() for f in sent)
     _agrees_with_kinematics(irb, b)
     np.testing.assert_allclose(a.q[1], a.sliders[1].value)
+
+
+def test_saved_notebooks_keep_the_fallbacks_not_the_widget_views():
+    """What the pre-save hook of `make lab` writes: a panel's snapshot and table, a line for other widgets."""
+    from course_lib.viz.saving import CONTROLS_NOTE, WIDGET_VIEW, pre_save_hook
+
+    robot = load_robot("puma600")
+    panel = JointSliders(robot, viewer=viz.Viewer(robot, live=False), q=[0.1, -0.5, 0.7, 0.3, 1.0, -0.4])
+    bundle = panel._repr_mimebundle_()
+    assert WIDGET_VIEW in bundle and bundle[WIDGET_VIEW]["model_id"] == panel.widget.model_id
+    assert "data:image/png;base64," in bundle["text/html"] and "run the cell" in bundle["text/html"]
+    assert "P = (" in bundle["text/html"] and "<iframe" not in bundle["text/html"]
+    import ipywidgets
+
+    generic = ipywidgets.IntSlider()._repr_mimebundle_()
+    nb = {"metadata": {"widgets": {"state": {}}}, "cells": [
+        {"cell_type": "code", "outputs": [{"output_type": "display_data", "data": dict(bundle), "metadata": {}},
+                                          {"output_type": "display_data", "data": dict(generic), "metadata": {}},
+                                          {"output_type": "stream", "name": "stdout", "text": "hello"}]},
+        {"cell_type": "markdown", "source": "x"}]}
+    model = {"type": "notebook", "content": nb}
+    pre_save_hook(model, path="x.ipynb", contents_manager=None)
+    first, second, third = nb["cells"][0]["outputs"]
+    assert "widgets" not in nb["metadata"]
+    assert set(first["data"]) == {"text/html", "text/plain"} and first["data"]["text/html"] == bundle["text/html"]
+    assert second["data"] == {"text/plain": CONTROLS_NOTE}
+    assert third == {"output_type": "stream", "name": "stdout", "text": "hello"}
+    pre_save_hook({"type": "file", "content": "text"})   # other files pass untouched
+
+
+def test_playback_controls_say_what_they_are_when_saved():
+    from types import SimpleNamespace
+
+    robot = load_robot("planar_2r")
+    viewer = viz.Viewer(robot, live=False)
+    viewer.animate(SimpleNamespace(t=np.linspace(0, 2, 21), q=np.zeros((21, 2))))
+    bundle = viewer.playback._repr_mimebundle_()
+    assert bundle["text/plain"].startswith("Playback controls") and "2.00 s" in bundle["text/plain"]

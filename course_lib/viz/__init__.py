@@ -9,7 +9,8 @@ The package has four parts, one concept each:
 * :mod:`course_lib.viz.display`: :class:`Viewer`, what a notebook cell shows (a snapshot with the
   live page on top), :func:`play` and :func:`export_html`;
 * :mod:`course_lib.viz.snapshot` and :mod:`course_lib.viz.playback`: the still image kept in a saved
-  notebook, and the play/pause, time and speed controls of a run.
+  notebook, and the play/pause, time and speed controls of a run;
+* :mod:`course_lib.viz.saving`: notebooks saved with the widgets' fallbacks, not dead widget views.
 
 meshcat is imported lazily (inside functions), so ``import course_lib.viz`` is cheap and works
 without it.  Every public name is importable from ``course_lib.viz``.

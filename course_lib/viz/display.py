@@ -313,10 +313,13 @@ class Viewer:
         return snapshot_png(self.robot, self.frames_T, items=self._items, view=getattr(self, "camera", None),
                             size=size, title=self.robot.name)
 
-    def html(self, height: int = 420) -> str:
-        """The notebook output: the snapshot, and on top of it the live page, shown once it is connected."""
+    def html(self, height: int = 420, live: bool = True) -> str:
+        """The notebook output: the snapshot, and on top of it the live page, shown once it is connected.
+
+        ``live=False`` (or a static viewer): the snapshot alone.
+        """
         png = base64.b64encode(self.snapshot_png(size=(int(1.6 * height), int(height)))).decode("ascii")
-        url = self.url
+        url = self.url if live else None
         sid = html.escape(self.scene_id, quote=True)
         box = (f'<div class="course-lib-viewer" data-scene="{sid}" style="position: relative; width: 100%; '
                f'max-width: {int(1.6 * height)}px; height: {int(height)}px; background: #87cefa">')
@@ -408,7 +411,7 @@ class ViewerOutput:
 
         display(HTML(self.data))
         if self.viewer.playback is not None:
-            display(self.viewer.playback.widget)
+            display(self.viewer.playback)
 
 
 def check_result(result, n: int):

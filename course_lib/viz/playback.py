@@ -133,7 +133,9 @@ class Playback:
         """Show the frame nearest to ``time_s`` seconds after the run's start."""
         self.goto(int(np.argmin(np.abs(self.t - self.t[0] - float(time_s)))))
 
-    def _ipython_display_(self):
-        from IPython.display import display
-
-        display(self.widget)
+    def _repr_mimebundle_(self, **kwargs):
+        """The widget, with a line of text for a notebook saved and reopened without its kernel."""
+        bundle = dict(self.widget._repr_mimebundle_(**kwargs) or {})
+        bundle["text/plain"] = (f"Playback controls (play/pause, time slider, speed) of a {self.t[-1] - self.t[0]:.2f} s "
+                                "run: run the cell to use them.")
+        return bundle
