@@ -1,0 +1,317 @@
+"""Notebook 01 as a student meets it: a real JupyterLab (the one ``make lab`` starts) in headless Chromium.
+
+Playwright for Python drives the system's Chromium (``/usr/bin/chromium``; Playwright's own
+browser download is never used).  On a copy of notebook 01 in a temporary folder:
+
+1. Run All; the PUMA 600 and IRB 140 viewers connect (their live page replaces the snapshot)
+   and their screenshots show different arms;
+2. dragging a joint slider changes its own viewer and leaves the IRB 140's as it was;
+3. save, shut the kernel down, reload: every viewer output shows its snapshot image, and no
+   output says "Error displaying widget";
+4. once more with the viewer reached only through the notebook server's proxy path
+   (``/proxy/<port>/scene/<id>/``, jupyter-server-proxy), as on a JupyterHub: page and websocket.
+
+Every wait is on a condition (an element state, a file on disk, a REST answer), never a sleep.
+Without Chromium or Playwright the test skips with a message; in CI (``CI=true``) it fails.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import secrets
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOK = ROOT / "notebooks" / "01_dh_frames.ipynb"
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run", "--enable-unsafe-swiftshader"]
+RUN_ALL_TIMEOUT_MS = 240_000
+pytestmark = pytest.mark.slow
+
+
+def _need(condition: bool, message: str) -> None:
+    if condition:
+        return
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(message + " -- in CI the JupyterLab test must run")
+    pytest.skip(message)
+
+
+@pytest.fixture(scope="module")
+def playwright_api():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        sync_playwright = None
+    _need(sync_playwright is not None, "playwright is not installed (pip install -e '.[dev]')")
+    exe = CHROMIUM if Path(CHROMIUM).exists() else shutil.which("chromium")
+    _need(exe is not None, f"Chromium not found at {CHROMIUM} (apt-get install -y chromium)")
+    with sync_playwright() as p:
+        yield p, exe
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(predicate, timeout: float, what: str, interval: float = 0.1):
+    end = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value is not None and value is not False:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(interval)
+
+
+class Lab:
+    """A JupyterLab server as ``make lab`` starts it, on a free port with a token, in ``folder``."""
+
+    def __init__(self, folder: Path, extra_env: dict[str, str]):
+        self.folder = folder
+        self.port = _free_port()
+        self.token = secrets.token_hex(16)
+        self.base = f"http://127.0.0.1:{self.port}"
+        settings = folder / ".lab-settings"
+        tracker = settings / "@jupyterlab" / "notebook-extension"
+        tracker.mkdir(parents=True)
+        # every cell in the page (no virtual scrolling), so the test sees every output
+        (tracker / "tracker.jupyterlab-settings").write_text(json.dumps({"windowingMode": "none"}))
+        news = settings / "@jupyterlab" / "apputils-extension"
+        news.mkdir(parents=True)
+        (news / "notification.jupyterlab-settings").write_text(json.dumps({"fetchNews": "false",
+                                                                          "checkForUpdates": False}))
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "JUPYTERLAB_SETTINGS_DIR": str(settings),
+               "JUPYTERLAB_WORKSPACES_DIR": str(folder / ".lab-workspaces"), **extra_env}
+        env.pop("COURSE_LIB_VIEWER", None)
+        make_lab_args = re.search(r"^LAB_ARGS := (.*)$", (ROOT / "Makefile").read_text(), re.M)[1].split()
+        self.log = open(folder / "lab.log", "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root", f"--port={self.port}",
+             "--ServerApp.ip=127.0.0.1", f"--IdentityProvider.token={self.token}", "--ServerApp.port_retries=0",
+             f"--ServerApp.root_dir={folder}", *make_lab_args],
+            cwd=folder, env=env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
+        _wait(self._ready, 90, "JupyterLab to answer /api/status")
+
+    def api(self, path: str, method: str = "GET"):
+        req = urllib.request.Request(f"{self.base}/api/{path}", method=method,
+                                     headers={"Authorization": f"token {self.token}"})
+        with urllib.request.urlopen(req, timeout=10) as r:
+            body = r.read()
+        return json.loads(body) if body else None
+
+    def _ready(self) -> bool:
+        if self.proc.poll() is not None:
+            raise AssertionError(f"JupyterLab exited: {(self.folder / 'lab.log').read_text()[-3000:]}")
+        try:
+            return bool(self.api("status"))
+        except OSError:
+            return False
+
+    def close(self) -> None:
+        for session in self._sessions():
+            try:
+                self.api(f"kernels/{session['kernel']['id']}", method="DELETE")
+            except OSError:
+                pass
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(10)
+        self.log.close()
+
+    def _sessions(self):
+        try:
+            return self.api("sessions") or []
+        except OSError:
+            return []
+
+    def shut_kernels_down(self) -> None:
+        for session in self._sessions():
+            self.api(f"kernels/{session['kernel']['id']}", method="DELETE")
+        _wait(lambda: not self.api("kernels"), 30, "the kernels to be gone")
+
+
+def _rgb(png: bytes) -> np.ndarray:
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+
+
+def _arm_pixels(rgb: np.ndarray) -> np.ndarray:
+    r, b = rgb[..., 0], rgb[..., 2]
+    return (r > 0.5) & (r - b > 0.25)   # orange joints, yellow centres of mass, red tool
+
+
+def _open(page, lab: Lab, name: str, kernel: bool = True) -> None:
+    cells = len(json.loads((lab.folder / name).read_text())["cells"])
+    page.goto(f"{lab.base}/lab/tree/{name}?token={lab.token}")
+    page.wait_for_function(f"() => document.querySelectorAll('.jp-Notebook .jp-Cell').length >= {cells}",
+                           timeout=120_000)
+    if kernel:  # the kernel is up and idle (status bar: "Python 3 (ipykernel) | Idle")
+        page.wait_for_selector("text=/Python 3.*\\| Idle/", timeout=120_000)
+
+
+def _run_all(page) -> None:
+    page.locator(".lm-MenuBar-item", has_text=re.compile(r"^Run$")).first.click()
+    page.locator(".lm-Menu-itemLabel", has_text=re.compile(r"^Run All Cells$")).first.click()
+    page.wait_for_function(
+        """() => { const p = [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')];
+                   return p.length > 0 && p.every(e => /\\[\\d+\\]/.test(e.textContent)); }""",
+        timeout=RUN_ALL_TIMEOUT_MS)
+    errors = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']",
+                          has_text="Traceback")
+    assert errors.count() == 0, errors.first.inner_text()[:2000]
+
+
+def _viewer(page, prefix: str, index: int = 0):
+    return page.locator(f".course-lib-viewer[data-scene^='{prefix}-']").nth(index)
+
+
+def _wait_live(page, prefix: str, count: int) -> None:
+    page.wait_for_function(
+        f"""() => {{ const v = [...document.querySelectorAll(".course-lib-viewer[data-scene^='{prefix}-']")];
+                   return v.length >= {count} && v.every(e => e.dataset.live === '1'); }}""", timeout=120_000)
+
+
+def _settled_shot(locator, timeout: float = 30.0) -> np.ndarray:
+    """A screenshot once two consecutive ones agree (the page has drawn what it received)."""
+    last = [None]
+
+    def same():
+        img = _rgb(locator.screenshot())
+        ok = last[0] is not None and img.shape == last[0].shape and np.abs(img - last[0]).max() < 0.02
+        last[0] = img
+        return img if ok else None
+
+    return _wait(same, timeout, "a viewer's picture to settle", interval=0.3)
+
+
+@pytest.fixture
+def lab_folder(tmp_path):
+    shutil.copy(NOTEBOOK, tmp_path / NOTEBOOK.name)
+    return tmp_path
+
+
+def _browser(p, exe):
+    return p.chromium.launch(executable_path=exe, headless=True, args=ARGS)
+
+
+def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_folder):
+    p, exe = playwright_api
+    lab = Lab(lab_folder, {"COURSE_LIB_VIEWER_PROXY": "direct"})
+    browser = _browser(p, exe)
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        _open(page, lab, NOTEBOOK.name)
+        _run_all(page)
+        _wait_live(page, "puma", 2)        # the viewer of section 3 and the one in the slider panel
+        _wait_live(page, "irb140", 1)
+        puma, irb = _viewer(page, "puma", 0), _viewer(page, "irb140", 0)
+        puma.scroll_into_view_if_needed()
+        a = _settled_shot(puma)
+        irb.scroll_into_view_if_needed()
+        b = _settled_shot(irb)
+        ma, mb = _arm_pixels(a), _arm_pixels(b)
+        print(f"\narm pixels: PUMA {ma.sum()}, IRB 140 {mb.sum()}, differing {(ma ^ mb).sum()}")
+        assert ma.sum() > 300 and mb.sum() > 300, "a viewer does not show an arm"
+        assert (ma ^ mb).sum() > 0.3 * min(ma.sum(), mb.sum()), "the PUMA and IRB 140 viewers show the same arm"
+
+        # drag joint 1 of the slider panel: its viewer turns, the IRB 140's does not
+        panel_view = _viewer(page, "puma", 1)
+        panel_view.scroll_into_view_if_needed()
+        before = _settled_shot(panel_view)
+        irb_before = b
+        handle = page.locator(".widget-slider .noUi-handle").first
+        handle.scroll_into_view_if_needed()
+        box = handle.bounding_box()
+        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.mouse.down()
+        for dx in range(10, 121, 10):
+            page.mouse.move(box["x"] + box["width"] / 2 + dx, box["y"] + box["height"] / 2)
+        page.mouse.up()
+        panel_view.scroll_into_view_if_needed()
+        moved = _wait(lambda: (lambda img: img if np.abs(img - before).max() > 0.2 and
+                               (np.abs(img - before).max(axis=2) > 0.2).sum() > 200 else None)(
+                                   _rgb(panel_view.screenshot())), 60, "the slider's viewer to change")
+        print(f"slider drag: {(np.abs(moved - before).max(axis=2) > 0.2).sum()} pixels of its viewer changed")
+        irb.scroll_into_view_if_needed()
+        irb_after = _settled_shot(irb)
+        changed = int((np.abs(irb_after - irb_before).max(axis=2) > 0.2).sum())
+        assert changed < 50, f"the IRB 140 viewer changed ({changed} pixels) when a PUMA slider moved"
+
+        # save, shut the kernel down, reload
+        saved = lab_folder / NOTEBOOK.name
+        mtime = saved.stat().st_mtime_ns
+        page.keyboard.press("Control+s")
+        _wait(lambda: saved.stat().st_mtime_ns != mtime and "course-lib-viewer" in saved.read_text(), 30,
+              "the notebook to be saved")
+        text = saved.read_text()
+        assert "application/vnd.jupyter.widget-view+json" not in text and '"widgets"' not in json.loads(text)["metadata"]
+        lab.shut_kernels_down()
+        page.reload()
+        page.wait_for_function("() => document.querySelectorAll('.jp-Notebook .jp-Cell').length > 10",
+                               timeout=120_000)
+        page.wait_for_selector(".course-lib-viewer img", timeout=60_000)
+        page.wait_for_function(
+            """() => { const imgs = [...document.querySelectorAll('.course-lib-viewer img')];
+                       return imgs.length >= 5 && imgs.every(i => i.complete && i.naturalWidth > 0); }""",
+            timeout=60_000)
+        n = page.locator(".course-lib-viewer img").count()
+        notes = page.locator("text=run the cell to make it live").count()
+        print(f"after reopening: {n} viewer snapshots drawn, {notes} notes")
+        assert notes >= n >= 5
+        assert page.locator("text=Error displaying widget").count() == 0
+        assert page.locator(".course-lib-viewer[data-live='1']").count() == 0   # dead pages stay hidden
+        shot = _rgb(_viewer(page, "irb140", 0).screenshot())
+        assert _arm_pixels(shot).sum() > 300, "the IRB 140 snapshot shows no arm"
+    finally:
+        browser.close()
+        lab.close()
+
+
+def test_viewer_through_the_notebook_servers_proxy(playwright_api, lab_folder):
+    """As on a hub: the page and its websocket come through <lab>/proxy/<port>/, never the port itself."""
+    p, exe = playwright_api
+    lab = Lab(lab_folder, {"COURSE_LIB_VIEWER_PROXY": "/proxy/{port}/"})
+    browser = _browser(p, exe)
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        sockets, direct = [], []
+        page.on("websocket", lambda ws: sockets.append(ws.url))
+        page.on("request", lambda r: direct.append(r.url) if r.url.startswith("http") and
+                f":{lab.port}/" not in r.url else None)
+        _open(page, lab, NOTEBOOK.name)
+        _run_all(page)
+        _wait_live(page, "puma", 2)
+        _wait_live(page, "irb140", 1)
+        src = _viewer(page, "irb140", 0).locator("iframe").get_attribute("src")
+        assert src.startswith("/proxy/") and "/scene/irb140-" in src, src
+        scene_sockets = [u for u in sockets if "/scene/" in u]
+        print(f"\nviewer websockets: {scene_sockets[:3]} ...")
+        assert scene_sockets and all(u.startswith(f"ws://127.0.0.1:{lab.port}/proxy/") for u in scene_sockets)
+        assert not direct, f"requests around the proxy: {direct[:5]}"
+        irb = _viewer(page, "irb140", 0)
+        irb.scroll_into_view_if_needed()
+        assert _arm_pixels(_settled_shot(irb)).sum() > 300
+    finally:
+        browser.close()
+        lab.close()
