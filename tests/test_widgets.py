@@ -183,10 +183,11 @@ def test_sliders_drive_only_their_viewer(clean_server):
     np.testing.assert_allclose(a.q[1], a.sliders[1].value)
 
 
-def test_saved_notebooks_keep_the_fallbacks_not_the_widget_views():
+def test_saved_notebooks_keep_the_fallbacks_not_the_widget_views(tmp_path, monkeypatch):
     """What the pre-save hook of `make lab` writes: a panel's snapshot and table, a line for other widgets."""
     from course_lib.viz.saving import CONTROLS_NOTE, WIDGET_VIEW, pre_save_hook
 
+    monkeypatch.chdir(tmp_path)   # the static viewer writes its page here
     robot = load_robot("puma600")
     panel = JointSliders(robot, viewer=viz.Viewer(robot, live=False), q=[0.1, -0.5, 0.7, 0.3, 1.0, -0.4])
     bundle = panel._repr_mimebundle_()
