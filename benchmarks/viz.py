@@ -5,8 +5,8 @@ Run: ``python benchmarks/viz.py`` (starts one local meshcat server, no browser n
 Three ways of redrawing the PUMA 600 at a new pose, each repeated over a sweep of
 slider values:
 
-* reference: a bare ``meshcat.Visualizer`` connected to the same server, sending the
-  same six ``set_transform`` commands (the least any meshcat redraw costs);
+* reference: a bare ZMQ socket sending the same six packed ``set_transform`` commands to a
+  scene of the same server (meshcat's own client does exactly this; the least any redraw costs);
 * ``Viewer.show(q)``: kinematics plus the six commands, with the viewer's own copy
   of the scene kept for export;
 * ``JointSliders``: a slider value set from the kernel -> ``show`` -> frame table,
@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import os
 import time
-import warnings
 
 import numpy as np
 
@@ -55,20 +54,38 @@ def _attach_browser(url):
     return proc
 
 
+class _BareScene:
+    """Six set_transform commands straight down a ZMQ socket: what meshcat's own client sends."""
+
+    def __init__(self, zmq_url, scene_id):
+        import umsgpack
+        import zmq
+
+        self._pack = umsgpack.packb
+        self.scene = scene_id.encode()
+        self.sock = zmq.Context.instance().socket(zmq.REQ)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        self.sock.connect(zmq_url)
+
+    def __getitem__(self, path):
+        bare = self
+
+        class Node:
+            def set_transform(self, T):
+                cmd = {"type": "set_transform", "path": f"/meshcat/{path}", "matrix": list(map(float, T.T.flatten()))}
+                bare.sock.send_multipart([b"set_transform", cmd["path"].encode(), bare._pack(cmd), bare.scene])
+                bare.sock.recv()
+
+        return Node()
+
+
 def main(repeats: int = 200) -> None:
     robot = load_robot("puma600")
     qs = np.outer(np.sin(np.linspace(0, 2 * np.pi, repeats)), np.full(robot.n, 1.0))
     viewer = viz.Viewer(robot, live=True)
     if not viewer.live:
         raise SystemExit("the meshcat server did not start; see the message above")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        import meshcat
-    import contextlib
-    import io
-
-    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL
-        bare = meshcat.Visualizer(zmq_url=viz.current_server().zmq_url)
+    bare = _BareScene(viz.current_server().zmq_url, "bare")
 
     ref, ours = [], []
     for q in qs:
@@ -88,7 +105,7 @@ def main(repeats: int = 200) -> None:
         panel.sliders[1].value = float(v)
     slider = panel.latencies[1:]
 
-    browser = _attach_browser(viewer.url)
+    browser = _attach_browser(viewer.url)   # the viewer's own page (its scene)
     attached, ref_attached = [], []
     if browser is not None:
         try:
