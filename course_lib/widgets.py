@@ -32,7 +32,7 @@ import numpy as np
 
 from .kinematics import rpy_angles
 
-__all__ = ["JointSliders", "joint_sliders", "frame_table_html"]
+__all__ = ["JointSliders", "joint_sliders", "frame_table_html", "ParameterExplorer"]
 
 #: Default slider step [rad]: one degree; the default range -pi..pi holds 0 on the grid.
 STEP = np.pi / 180
@@ -222,6 +222,126 @@ class JointSliders:
     def __repr__(self) -> str:
         q = ", ".join(f"{v:.3f}" for v in self.q)
         return f"<JointSliders of {self.robot.name!r} at q = ({q}) rad>"
+
+
+class ParameterExplorer:
+    """Sliders for the parameters of a small simulation: each change re-runs it, redraws its plot and its arm.
+
+    Parameters
+    ----------
+    run : callable
+        ``run(**values)`` -> a result, the slider values as keyword arguments.
+    controls : dict of name -> ipywidgets value widget
+        One control per keyword of ``run`` (sliders, dropdowns); they update on release.
+    draw : callable
+        ``draw(result, fig)`` draws on a matplotlib ``Figure`` (no pyplot); its return value
+        (a short text, or None) is shown under the plot.
+    viewer : course_lib.viz.Viewer, optional
+        Shows the run: ``trajectory(result)`` (an object with ``t`` and ``q``) with playback
+        controls, paused at t = 0.
+    trajectory : callable, optional
+        ``trajectory(result)`` -> object with ``t`` (N,) [s] and ``q`` (N, n) [rad]; default ``result``.
+    figsize : (width, height) in inches.
+
+    Attributes
+    ----------
+    result : the last result.
+    latencies : list of float
+        Seconds per update (run, plot, arm), measured with ``clock``.
+    widget : ipywidgets.VBox
+    """
+
+    def __init__(self, run, controls: dict, draw, viewer=None, trajectory=None, figsize=(8.0, 3.2), clock=None):
+        import ipywidgets as w
+
+        if not callable(run) or not callable(draw):
+            raise TypeError("run and draw must be callables: run(**values) -> result, draw(result, fig)")
+        if not controls:
+            raise ValueError("controls must name at least one parameter of run")
+        self.run, self.draw, self.viewer = run, draw, viewer
+        self.trajectory = trajectory or (lambda result: result)
+        self.controls = dict(controls)
+        self.figsize = figsize
+        self.clock = time.perf_counter if clock is None else clock
+        self.latencies: list[float] = []
+        self.playback = None
+        self.image = w.Image(format="png", layout=w.Layout(max_width="100%"))
+        self.status = w.HTML()
+        for c in self.controls.values():
+            if hasattr(c, "continuous_update"):
+                c.continuous_update = False     # a simulation per value: on release only
+            c.style.description_width = "initial"
+            c.observe(lambda change: self.update(), names="value")
+        column = w.VBox(list(self.controls.values()) + [self.status], layout=w.Layout(flex="0 0 auto", width="360px"))
+        parts = [w.HBox([column, self.image], layout=w.Layout(flex_flow="row wrap", align_items="flex-start"))]
+        self._scene = None
+        if viewer is not None:
+            self._scene = w.HTML(viewer.html(), layout=w.Layout(width="100%"))
+            parts.append(self._scene)
+        self.widget = w.VBox(parts, layout=w.Layout(width="100%"))
+        self.update()
+        if self.playback is not None:
+            self.widget.children = tuple(self.widget.children) + (self.playback.widget,)
+
+    @property
+    def values(self) -> dict:
+        """The controls' current values, by parameter name."""
+        return {name: c.value for name, c in self.controls.items()}
+
+    def _png(self) -> bytes:
+        import io
+
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=self.figsize, dpi=90)
+        FigureCanvasAgg(fig)
+        note = self.draw(self.result, fig)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        self.note = note
+        return buf.getvalue()
+
+    def update(self) -> float:
+        """Re-run with the current values, redraw plot and arm; returns (and records) the time it took [s]."""
+        from .viz.playback import Playback
+
+        start = self.clock()
+        self.result = self.run(**self.values)
+        self.image.value = self._png()
+        if self.viewer is not None:
+            trajectory = self.trajectory(self.result)
+            if self.playback is None:
+                self.playback = Playback(self.viewer, trajectory, fps=20, max_frames=300)
+            else:
+                self.playback.load(trajectory)
+        elapsed = self.clock() - start
+        self.latencies.append(elapsed)
+        self.status.value = (f"<span style='font-size: small'>{_escape(self.note) + '<br>' if self.note else ''}"
+                             f"update (run + plot + arm): {elapsed:.2f} s</span>")
+        return elapsed
+
+    def _repr_mimebundle_(self, **kwargs):
+        """The live widget, with the last plot (and arm snapshot) for a notebook reopened without its kernel."""
+        import base64
+
+        bundle = dict(self.widget._repr_mimebundle_(**kwargs) or {})
+        png = base64.b64encode(bytes(self.image.value)).decode("ascii")
+        values = ", ".join(f"{k} = {v}" for k, v in self.values.items())
+        scene = self.viewer.html(live=False) if self.viewer is not None else ""
+        bundle["text/html"] = (f"<div><img alt='plot' src='data:image/png;base64,{png}'>{scene}"
+                               f"<p style='font-size: small'>Parameter sliders ({_escape(values)}): "
+                               "run the cell to use them.</p></div>")
+        bundle["text/plain"] = f"Parameter sliders ({values}): run the cell to use them."
+        return bundle
+
+
+def _escape(text) -> str:
+    """``text`` made safe for HTML (``&``, ``<``, ``>``, quotes)."""
+    import html
+
+    return html.escape(str(text), quote=True)
 
 
 def joint_sliders(robot, viewer=None, **options) -> JointSliders:

@@ -220,3 +220,45 @@ def test_playback_controls_say_what_they_are_when_saved():
     viewer.animate(SimpleNamespace(t=np.linspace(0, 2, 21), q=np.zeros((21, 2))))
     bundle = viewer.playback._repr_mimebundle_()
     assert bundle["text/plain"].startswith("Playback controls") and "2.00 s" in bundle["text/plain"]
+
+
+def test_parameter_explorer_reruns_and_redraws_plot_and_arm():
+    from types import SimpleNamespace
+
+    from course_lib.widgets import ParameterExplorer
+    import ipywidgets
+
+    robot = load_robot("planar_2r")
+    calls = []
+
+    def run(amplitude, duration):
+        calls.append((amplitude, duration))
+        t = np.linspace(0.0, duration, 51)
+        return SimpleNamespace(t=t, q=np.outer(np.sin(t), [amplitude, -amplitude]))
+
+    def draw(result, fig):
+        ax = fig.add_subplot()
+        ax.plot(result.t, result.q[:, 0], label="q1")
+        ax.legend()
+        return f"peak {np.max(np.abs(result.q)):.2f} rad"
+
+    clock = FakeClock(0.12)
+    explorer = ParameterExplorer(run, {"amplitude": ipywidgets.FloatSlider(value=0.5, min=0, max=2, step=0.1),
+                                       "duration": ipywidgets.FloatSlider(value=2.0, min=0.5, max=4, step=0.5)},
+                                 draw, viewer=viz.Viewer(robot, live=False), clock=clock)
+    assert calls == [(0.5, 2.0)] and all(not c.continuous_update for c in explorer.controls.values())
+    first_png = bytes(explorer.image.value)
+    assert first_png.startswith(b"\x89PNG") and "peak 0.50 rad" in explorer.status.value
+    assert explorer.playback.play.value == 0 and explorer.playback.slider.max == 40   # 2 s at 20 fps
+    explorer.controls["amplitude"].value = 1.5
+    explorer.controls["duration"].value = 4.0
+    assert calls[-1] == (1.5, 4.0) and bytes(explorer.image.value) != first_png
+    assert explorer.playback.slider.max == 80 and explorer.playback.play.value == 0 and not explorer.playback.play.playing
+    np.testing.assert_allclose(explorer.viewer.q, [0.0, 0.0])             # paused at t = 0
+    explorer.playback.seek(4.0)
+    np.testing.assert_allclose(explorer.viewer.q, 1.5 * np.sin(4.0) * np.array([1, -1]), atol=1e-12)
+    assert explorer.latencies == [pytest.approx(0.12)] * 3 and "0.12 s" in explorer.status.value
+    bundle = explorer._repr_mimebundle_()
+    assert "run the cell to use them" in bundle["text/html"] and "amplitude = 1.5" in bundle["text/plain"]
+    with pytest.raises(ValueError, match="at least one"):
+        ParameterExplorer(run, {}, draw)

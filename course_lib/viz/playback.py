@@ -102,6 +102,23 @@ class Playback:
                              layout=w.Layout(width="100%", align_items="center"))
         self.frame = -1
         self.goto(0)
+        self._fps, self._max_frames = fps, max_frames
+
+    def load(self, result) -> None:
+        """Replace the run (same controls, same viewer): paused at its first frame."""
+        from .display import check_result
+
+        t, q = check_result(result, self.viewer.robot.n)
+        self.play.playing = False
+        self.t, self.q = resample(t, q, self._fps, self._max_frames)
+        last = len(self.t) - 1
+        self.rate = last / float(self.t[-1] - self.t[0]) if last else float(self._fps)
+        self.frame = -1
+        self.play.value = 0
+        self.slider.value = 0
+        self.play.max = self.slider.max = last
+        self._on_speed({"new": self.speed.value})
+        self.goto(0)
 
     def _interval(self, speed: float) -> int:
         return max(MIN_INTERVAL_MS, int(round(1000.0 / (self.rate * speed))))
