@@ -12,6 +12,11 @@ slider values:
 * ``JointSliders``: a slider value set from the kernel -> ``show`` -> frame table,
   P and Euler angles (the path a student's slider drag takes).
 
+Then the parameter sliders of the notebooks (``course_lib.widgets.ParameterExplorer``):
+the time of one update (re-run the small simulation, redraw its plot, load the run into
+the viewer's playback) for every value of notebook 04's integrator and step controls and
+for a sweep of notebook 05's perturbation; the target is under 0.5 s per update.
+
 When Chromium is installed, the reference and the sliders are measured again
 (interleaved) while headless Chromium shows the live page, so that the server
 also pushes every command down a websocket to a browser that redraws.
@@ -147,5 +152,56 @@ def main(repeats: int = 200) -> None:
     viz.stop_server()
 
 
+def explorers() -> None:
+    """Update times of the notebooks' parameter sliders (04 energy drift, 05 divergence); target < 0.5 s."""
+    import ipywidgets as w
+
+    from course_lib import dynamics
+    from course_lib.simulate import simulate
+    from course_lib.widgets import ParameterExplorer
+
+    irb = load_robot("irb140")
+
+    def drift_plot(res, fig):
+        ax = fig.add_subplot()
+        rel = np.abs(res.energy - res.energy[0]) / res.energy[0]
+        ax.semilogy(res.t[1:], rel[1:] + 1e-16, label=res.method)
+        ax.legend()
+
+    q_des = np.array([0, np.pi / 2, -np.pi / 2, 0, 0, 0])
+    u_des = dynamics.gravity_vector(irb, q_des)
+
+    def divergence_run(offset):
+        return simulate(irb, q_des + np.array([0, offset, 0, 0, 0, 0]), np.zeros(6), 10.0, u_des, dt=0.02,
+                        stop_when=lambda t, q, qd: np.max(np.abs(q - q_des)) > 0.5)
+
+    def divergence_plot(res, fig):
+        ax = fig.add_subplot()
+        ax.semilogy(res.t, np.max(np.abs(res.q - q_des), axis=1), label="away")
+        ax.legend()
+
+    methods, steps = ["euler", "son", "semi_implicit", "midpoint", "rk4"], [1.6e-2, 8e-3, 4e-3, 2e-3, 1e-3]
+    e04 = ParameterExplorer(lambda method, dt: simulate(irb, np.zeros(6), np.zeros(6), 1.0, method=method, dt=dt),
+                            {"method": w.Dropdown(options=methods, value="rk4"),
+                             "dt": w.SelectionSlider(options=steps, value=4e-3)},
+                            drift_plot, viewer=viz.Viewer(irb, live=False))
+    for m in methods:
+        e04.controls["method"].value = m
+        for h in steps:
+            e04.controls["dt"].value = h
+    e05 = ParameterExplorer(divergence_run, {"offset": w.FloatLogSlider(value=0.05, base=10, min=-4, max=-0.5)},
+                            divergence_plot, viewer=viz.Viewer(irb, live=False))
+    for x in 10.0 ** np.arange(-4, -0.49, 0.25):
+        e05.controls["offset"].value = float(x)
+    print(f"\n{'parameter sliders: one update (run + plot + arm)':52s} {'updates':>7s} {'median s':>9s} {'max s':>7s}")
+    for label, ex in (("04 integrator x step (IRB 140, 1 s)", e04), ("05 offset of q2 (IRB 140, <= 10 s)", e05)):
+        lat = np.asarray(ex.latencies[1:])
+        print(f"{label:52s} {lat.size:7d} {np.median(lat):9.3f} {lat.max():7.3f}")
+    every = np.concatenate([e04.latencies[1:], e05.latencies[1:]])
+    print(f"target: < 0.5 s per update; {int(np.sum(every > 0.5))} of {every.size} took longer "
+          f"(load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+
+
 if __name__ == "__main__":
     main()
+    explorers()
