@@ -14,8 +14,9 @@ slider values:
 
 Then the parameter sliders of the notebooks (``course_lib.widgets.ParameterExplorer``):
 the time of one update (re-run the small simulation, redraw its plot, load the run into
-the viewer's playback) for every value of notebook 04's integrator and step controls and
-for a sweep of notebook 05's perturbation; the target is under 0.5 s per update.
+the viewer's playback) for every value of notebook 04's integrator and step controls, for a
+sweep of notebook 05's perturbation, of notebook 06's wrist gain and of notebook 07's forgetting
+factor, payload and noise; the target is under 0.5 s per update.
 
 When Chromium is installed, the reference and the sliders are measured again
 (interleaved) while headless Chromium shows the live page, so that the server
@@ -181,7 +182,7 @@ def explorers() -> None:
         ax.legend()
 
     methods, steps = ["euler", "son", "semi_implicit", "midpoint", "rk4"], [1.6e-2, 8e-3, 4e-3, 2e-3, 1e-3]
-    e04 = ParameterExplorer(lambda method, dt: simulate(irb, np.zeros(6), np.zeros(6), 1.0, method=method, dt=dt),
+    e04 = ParameterExplorer(lambda method, dt: simulate(irb, np.zeros(6), np.zeros(6), 0.5, method=method, dt=dt),
                             {"method": w.Dropdown(options=methods, value="rk4"),
                              "dt": w.SelectionSlider(options=steps, value=4e-3)},
                             drift_plot, viewer=viz.Viewer(irb, live=False))
@@ -193,11 +194,54 @@ def explorers() -> None:
                             divergence_plot, viewer=viz.Viewer(irb, live=False))
     for x in 10.0 ** np.arange(-4, -0.49, 0.25):
         e05.controls["offset"].value = float(x)
-    print(f"\n{'parameter sliders: one update (run + plot + arm)':52s} {'updates':>7s} {'median s':>9s} {'max s':>7s}")
-    for label, ex in (("04 integrator x step (IRB 140, 1 s)", e04), ("05 offset of q2 (IRB 140, <= 10 s)", e05)):
+    from course_lib.adaptive import READINGS, run_son_test
+    from course_lib.controllers import PDGravityCompensation
+
+    q0, q_ref = np.zeros(6), np.array([0.5, 0.3, -0.4, 0.6, 0.5, 0.4])
+
+    def pd_run(kd_wrist):
+        ctrl = PDGravityCompensation(irb, np.full(6, 50.0), np.array([20.0] * 3 + [kd_wrist] * 3), q_ref)
+        return simulate(irb, q0, np.zeros(6), 5.0, torque=ctrl, rtol=1e-6, atol=1e-6)
+
+    def joints_plot(res, fig):
+        ax = fig.add_subplot()
+        ax.plot(res.t, res.q)
+
+    e06 = ParameterExplorer(pd_run, {"kd_wrist": w.FloatSlider(value=20, min=1, max=100)}, joints_plot,
+                            viewer=viz.Viewer(irb, live=False))
+    for kd in (1.0, 5.0, 20.0, 40.0, 68.0, 100.0):
+        e06.controls["kd_wrist"].value = kd
+
+    def stc_run(forgetting, payload_mass, noise_variance):
+        reading = READINGS["R*"].replace(t_final=10.0, forgetting=forgetting, payload_mass=payload_mass,
+                                         noise_variance=noise_variance)
+        return run_son_test(2, seed=0, reading=reading)
+
+    def stc_plot(run, fig):
+        ax = fig.add_subplot()
+        ax.plot(run.t, run.q_m - run.q_d)
+
+    puma = load_robot("puma600")
+    e07 = ParameterExplorer(stc_run, {"forgetting": w.FloatSlider(value=0.99, min=0.9, max=1.0, step=0.005),
+                                      "payload_mass": w.FloatSlider(value=1.0, min=0, max=5),
+                                      "noise_variance": w.FloatLogSlider(value=0.01, min=-4, max=-1)},
+                            stc_plot, viewer=viz.Viewer(puma, live=False))
+    for g in (0.9, 0.95, 0.98, 1.0):
+        e07.controls["forgetting"].value = g
+    for m in (0.0, 2.5, 5.0):
+        e07.controls["payload_mass"].value = m
+    for v in (1e-4, 1e-3, 1e-1):
+        e07.controls["noise_variance"].value = v
+    explorers = (("04 integrator x step (IRB 140, 0.5 s)", e04), ("05 offset of q2 (IRB 140, <= 10 s)", e05),
+                 ("06 wrist Kd (IRB 140, 5 s, Radau)", e06), ("07 STC gamma, payload, noise (PUMA, 10 s)", e07))
+    print(f"\n{'parameter sliders: one update (run + plot + arm)':46s} {'updates':>7s} {'median s':>9s} {'max s':>7s}"
+          f"  {'median run / plot / arm s':>26s}")
+    for label, ex in explorers:
         lat = np.asarray(ex.latencies[1:])
-        print(f"{label:52s} {lat.size:7d} {np.median(lat):9.3f} {lat.max():7.3f}")
-    every = np.concatenate([e04.latencies[1:], e05.latencies[1:]])
+        parts = np.median(np.asarray(ex.parts[1:]), axis=0)
+        print(f"{label:46s} {lat.size:7d} {np.median(lat):9.3f} {lat.max():7.3f}  "
+              f"{parts[0]:8.3f} / {parts[1]:.3f} / {parts[2]:.3f}")
+    every = np.concatenate([ex.latencies[1:] for _, ex in explorers])
     print(f"target: < 0.5 s per update; {int(np.sum(every > 0.5))} of {every.size} took longer "
           f"(load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
 

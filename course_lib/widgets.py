@@ -248,6 +248,8 @@ class ParameterExplorer:
     result : the last result.
     latencies : list of float
         Seconds per update (run, plot, arm), measured with ``clock``.
+    parts : list of (run, plot, arm) seconds
+        The same updates split into their three parts.
     widget : ipywidgets.VBox
     """
 
@@ -264,6 +266,7 @@ class ParameterExplorer:
         self.figsize = figsize
         self.clock = time.perf_counter if clock is None else clock
         self.latencies: list[float] = []
+        self.parts: list[tuple] = []
         self.playback = None
         self.image = w.Image(format="png", layout=w.Layout(max_width="100%"))
         self.status = w.HTML()
@@ -296,8 +299,8 @@ class ParameterExplorer:
 
         fig = Figure(figsize=self.figsize, dpi=90)
         FigureCanvasAgg(fig)
+        fig.subplots_adjust(left=0.1, right=0.97, bottom=0.16, top=0.88)   # fixed margins: tight_layout is slow
         note = self.draw(self.result, fig)
-        fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png")
         self.note = note
@@ -309,15 +312,19 @@ class ParameterExplorer:
 
         start = self.clock()
         self.result = self.run(**self.values)
+        ran = self.clock()
         self.image.value = self._png()
+        drawn = self.clock()
         if self.viewer is not None:
             trajectory = self.trajectory(self.result)
             if self.playback is None:
                 self.playback = Playback(self.viewer, trajectory, fps=20, max_frames=300)
             else:
                 self.playback.load(trajectory)
-        elapsed = self.clock() - start
+        end = self.clock()
+        elapsed = end - start
         self.latencies.append(elapsed)
+        self.parts.append((ran - start, drawn - ran, end - drawn))
         self.status.value = (f"<span style='font-size: small'>{_escape(self.note) + '<br>' if self.note else ''}"
                              f"update (run + plot + arm): {elapsed:.2f} s</span>")
         return elapsed

@@ -80,15 +80,13 @@ def test_sliders_on_the_grid_and_set_q():
 
 
 class FakeClock:
-    """A clock for ``JointSliders(clock=...)``: every update (two readings, start and end) takes ``cost`` s."""
+    """A clock for ``clock=...``: every reading is ``cost`` s after the one before (a slider update reads it twice)."""
 
     def __init__(self, cost=0.0):
-        self.t, self.cost, self._inside = 0.0, cost, False
+        self.t, self.cost = 0.0, cost
 
     def __call__(self):
-        if self._inside:
-            self.t += self.cost
-        self._inside = not self._inside
+        self.t += self.cost
         return self.t
 
 
@@ -257,7 +255,7 @@ def test_parameter_explorer_reruns_and_redraws_plot_and_arm():
     np.testing.assert_allclose(explorer.viewer.q, [0.0, 0.0])             # paused at t = 0
     explorer.playback.seek(4.0)
     np.testing.assert_allclose(explorer.viewer.q, 1.5 * np.sin(4.0) * np.array([1, -1]), atol=1e-12)
-    assert explorer.latencies == [pytest.approx(0.12)] * 3 and "0.12 s" in explorer.status.value
+    assert explorer.latencies == [pytest.approx(0.12 * 3)] * 3 and "0.36 s" in explorer.status.value
     bundle = explorer._repr_mimebundle_()
     assert "run the cell to use them" in bundle["text/html"] and "amplitude = 1.5" in bundle["text/plain"]
     with pytest.raises(ValueError, match="at least one"):
