@@ -15,8 +15,9 @@ slider values:
 Then the parameter sliders of the notebooks (``course_lib.widgets.ParameterExplorer``):
 the time of one update (re-run the small simulation, redraw its plot, load the run into
 the viewer's playback) for every value of notebook 04's integrator and step controls, for a
-sweep of notebook 05's perturbation, of notebook 06's wrist gain and of notebook 07's forgetting
-factor, payload and noise; the target is under 0.5 s per update.
+sweep of notebook 05's perturbation, of notebook 06's wrist gain, of notebook 07's forgetting
+factor, payload and noise, and of notebook 08's trajectory and torque noise; the target is under
+0.5 s per update.
 
 When Chromium is installed, the reference and the sliders are measured again
 (interleaved) while headless Chromium shows the live page, so that the server
@@ -232,8 +233,39 @@ def explorers() -> None:
         e07.controls["payload_mass"].value = m
     for v in (1e-4, 1e-3, 1e-1):
         e07.controls["noise_variance"].value = v
+    from pathlib import Path
+
+    from course_lib import identification as ident
+
+    exc = ident.FourierTrajectory.from_toml(Path(ident.__file__).resolve().parent.parent / "data" / "identification"
+                                            / "irb140_excitation.toml")
+    base = ident.base_parameters(irb)
+    lo, hi, vmax = ident.joint_bounds(irb)
+    a_r, b_r = np.random.default_rng(11).uniform(-1, 1, (2, 6, 5)) * 0.5 * vmax[:, None] / 5
+    trajectories = {"optimised": exc, "random": ident.FourierTrajectory(0.5 * (lo + hi), a_r, b_r, 0.1),
+                    "30 %": ident.FourierTrajectory(exc.q0, 0.3 * exc.a, 0.3 * exc.b, exc.f)}
+    t_try = np.arange(0, 10, 0.05)
+    beta_true = base.beta(ident.inertial_parameters(irb))
+
+    def identify(trajectory, sigma_tau):
+        data, _ = ident.measure(irb, trajectories[trajectory], t_try, sigma_tau=sigma_tau, sigma_q=1e-4, seed=5)
+        return data, ident.least_squares(irb, base, data)
+
+    def error_plot(run, fig):
+        ax = fig.add_subplot()
+        ax.semilogy(np.abs(run[1].beta - beta_true) + 1e-16, "o", label="error")
+        ax.legend()
+
+    e08 = ParameterExplorer(identify, {"trajectory": w.Dropdown(options=list(trajectories), value="optimised"),
+                                       "sigma_tau": w.FloatLogSlider(value=0.5, min=-2, max=0.7)},
+                            error_plot, viewer=viz.Viewer(irb, live=False), trajectory=lambda run: run[0])
+    for name in trajectories:
+        e08.controls["trajectory"].value = name
+        for s in (0.01, 0.1, 1.0, 5.0):
+            e08.controls["sigma_tau"].value = s
     explorers = (("04 integrator x step (IRB 140, 0.5 s)", e04), ("05 offset of q2 (IRB 140, <= 10 s)", e05),
-                 ("06 wrist Kd (IRB 140, 5 s, Radau)", e06), ("07 STC gamma, payload, noise (PUMA, 10 s)", e07))
+                 ("06 wrist Kd (IRB 140, 5 s, Radau)", e06), ("07 STC gamma, payload, noise (PUMA, 10 s)", e07),
+                 ("08 trajectory x noise (IRB 140, 200 samples)", e08))
     print(f"\n{'parameter sliders: one update (run + plot + arm)':46s} {'updates':>7s} {'median s':>9s} {'max s':>7s}"
           f"  {'median run / plot / arm s':>26s}")
     for label, ex in explorers:
