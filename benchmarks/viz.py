@@ -29,12 +29,18 @@ The issue's target is under 50 ms per slider update.
 from __future__ import annotations
 
 import os
-import time
 
-import numpy as np
+# One BLAS thread (unless set otherwise): the updates' least squares are small (1200 x 50), and on a
+# shared 2-core machine a multithreaded BLAS spends most of its time waiting for the other threads.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from course_lib import kinematics, load_robot, viz
-from course_lib.widgets import JointSliders
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from course_lib import kinematics, load_robot, viz  # noqa: E402
+from course_lib.widgets import JointSliders  # noqa: E402
 
 
 def _stats(samples):
@@ -275,7 +281,8 @@ def explorers() -> None:
               f"{parts[0]:8.3f} / {parts[1]:.3f} / {parts[2]:.3f}")
     every = np.concatenate([ex.latencies[1:] for _, ex in explorers])
     print(f"target: < 0.5 s per update; {int(np.sum(every > 0.5))} of {every.size} took longer "
-          f"(load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+          f"(load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')})")
 
 
 if __name__ == "__main__":
