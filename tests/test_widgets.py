@@ -79,6 +79,46 @@ def test_sliders_on_the_grid_and_set_q():
     assert "JointSliders of 'PUMA 600" in repr(panel)
 
 
+class FakeClock:
+    """A clock for ``clock=...``: every reading is ``cost`` s after the one before (a slider update reads it twice)."""
+
+    def __init__(self, cost=0.0):
+        self.t, self.cost = 0.0, cost
+
+    def __call__(self):
+        self.t += self.cost
+        return self.t
+
+
+def test_sliders_adapt_in_both_directions():
+    """Slow updates coalesce (update on release); quick ones bring continuous updates back, every time."""
+    robot = load_robot("planar_2r")
+    clock = FakeClock(0.002)
+    panel = JointSliders(robot, viewer=viz.Viewer(robot, live=False), scene=False, budget_s=0.05, clock=clock)
+    values = iter(np.arange(1, 400) * panel.sliders[0].step)
+
+    def drag(n, cost):
+        clock.cost = cost
+        states = []
+        for _ in range(n):
+            panel.sliders[0].value = float(next(values))
+            states.append(panel.throttled)
+        return states
+
+    assert drag(10, 0.002) == [False] * 10 and all(s.continuous_update for s in panel.sliders)
+    assert panel.latencies[-1] == pytest.approx(0.002)
+    slow = drag(5, 0.2)
+    assert slow == [False, False, True, True, True]       # median of the last five: one stall is not enough
+    assert not any(s.continuous_update for s in panel.sliders)
+    quick = drag(5, 0.002)
+    assert quick == [True, True, False, False, False]     # back to continuous once quick again
+    assert all(s.continuous_update for s in panel.sliders)
+    assert drag(1, 0.2) == [False]                        # a single stall does not switch
+    assert drag(5, 0.04)[-1] is False                     # between half the budget and the budget: unchanged
+    assert drag(5, 0.2)[-1] is True and drag(5, 0.03)[-1] is True  # not quick enough to switch back (hysteresis)
+    assert drag(5, 0.01)[-1] is False
+
+
 def test_slow_redraws_switch_to_update_on_release():
     robot = load_robot("planar_2r")
     fast = JointSliders(robot, viewer=viz.Viewer(robot, live=False), scene=False, budget_s=float("inf"))
@@ -105,7 +145,7 @@ def test_live_slider_updates(clean_server):
     """The number the issue asks for: slider -> live meshcat scene, measured here and printed."""
     robot = load_robot("puma600")
     panel = JointSliders(robot, viewer=viz.Viewer(robot, live=True))
-    assert panel.viewer.live and panel.viewer.url in panel._scene.value
+    assert panel.viewer.live and panel.viewer.url in panel._scene.value and "run the cell to make it live" in panel._scene.value
     grid = np.arange(-60, 61, 3) * panel.sliders[0].step
     for i in (0, 1, 2, 4):
         for v in grid:
@@ -120,3 +160,103 @@ def test_frame_table_html():
     T = kinematics.link_frames(robot, np.zeros(6))
     text = frame_table_html(T, kinematics.rpy_angles(T[-1]))
     assert text.count("<tr>") == 8 and "psi_x" in text
+
+
+def test_sliders_drive_only_their_viewer(clean_server):
+    """Two panels in one kernel, PUMA and IRB 140: a slider moves its own viewer's scene and no other."""
+    puma, irb = load_robot("puma600"), load_robot("irb140")
+    a = JointSliders(puma, viewer=viz.Viewer(puma, live=True, name="puma"))
+    b = JointSliders(irb, viewer=viz.Viewer(irb, live=True, name="irb"))
+    assert a.viewer.scene_id != b.viewer.scene_id and a.viewer.url in a._scene.value and b.viewer.url in b._scene.value
+    before_b = b.viewer.frames_T.copy()
+    sent = []
+    request = b.viewer._window.request            # what b's window sends to the server
+    b.viewer._window.request = lambda frames: (sent.append(frames), request(frames))[1]
+    a.sliders[1].value = float(np.round(0.7 / a.sliders[1].step) * a.sliders[1].step)
+    assert sent == [] and np.array_equal(b.viewer.frames_T, before_b)
+    _agrees_with_kinematics(puma, a)
+    b.sliders[2].value = float(np.round(-0.4 / b.sliders[2].step) * b.sliders[2].step)
+    assert sent and all(f[-1] == b.viewer.scene_id.encode() for f in sent)
+    _agrees_with_kinematics(irb, b)
+    np.testing.assert_allclose(a.q[1], a.sliders[1].value)
+
+
+def test_saved_notebooks_keep_the_fallbacks_not_the_widget_views(tmp_path, monkeypatch):
+    """What the pre-save hook of `make lab` writes: a panel's snapshot and table, a line for other widgets."""
+    from course_lib.viz.saving import CONTROLS_NOTE, WIDGET_VIEW, pre_save_hook
+
+    monkeypatch.chdir(tmp_path)   # the static viewer writes its page here
+    robot = load_robot("puma600")
+    panel = JointSliders(robot, viewer=viz.Viewer(robot, live=False), q=[0.1, -0.5, 0.7, 0.3, 1.0, -0.4])
+    bundle = panel._repr_mimebundle_()
+    assert WIDGET_VIEW in bundle and bundle[WIDGET_VIEW]["model_id"] == panel.widget.model_id
+    assert "data:image/png;base64," in bundle["text/html"] and "run the cell" in bundle["text/html"]
+    assert "P = (" in bundle["text/html"] and "<iframe" not in bundle["text/html"]
+    import ipywidgets
+
+    generic = ipywidgets.IntSlider()._repr_mimebundle_()
+    nb = {"metadata": {"widgets": {"state": {}}}, "cells": [
+        {"cell_type": "code", "outputs": [{"output_type": "display_data", "data": dict(bundle), "metadata": {}},
+                                          {"output_type": "display_data", "data": dict(generic), "metadata": {}},
+                                          {"output_type": "stream", "name": "stdout", "text": "hello"}]},
+        {"cell_type": "markdown", "source": "x"}]}
+    model = {"type": "notebook", "content": nb}
+    pre_save_hook(model, path="x.ipynb", contents_manager=None)
+    first, second, third = nb["cells"][0]["outputs"]
+    assert "widgets" not in nb["metadata"]
+    assert set(first["data"]) == {"text/html", "text/plain"} and first["data"]["text/html"] == bundle["text/html"]
+    assert second["data"] == {"text/plain": CONTROLS_NOTE}
+    assert third == {"output_type": "stream", "name": "stdout", "text": "hello"}
+    pre_save_hook({"type": "file", "content": "text"})   # other files pass untouched
+
+
+def test_playback_controls_say_what_they_are_when_saved():
+    from types import SimpleNamespace
+
+    robot = load_robot("planar_2r")
+    viewer = viz.Viewer(robot, live=False)
+    viewer.animate(SimpleNamespace(t=np.linspace(0, 2, 21), q=np.zeros((21, 2))))
+    bundle = viewer.playback._repr_mimebundle_()
+    assert bundle["text/plain"].startswith("Playback controls") and "2.00 s" in bundle["text/plain"]
+
+
+def test_parameter_explorer_reruns_and_redraws_plot_and_arm():
+    from types import SimpleNamespace
+
+    from course_lib.widgets import ParameterExplorer
+    import ipywidgets
+
+    robot = load_robot("planar_2r")
+    calls = []
+
+    def run(amplitude, duration):
+        calls.append((amplitude, duration))
+        t = np.linspace(0.0, duration, 51)
+        return SimpleNamespace(t=t, q=np.outer(np.sin(t), [amplitude, -amplitude]))
+
+    def draw(result, fig):
+        ax = fig.add_subplot()
+        ax.plot(result.t, result.q[:, 0], label="q1")
+        ax.legend()
+        return f"peak {np.max(np.abs(result.q)):.2f} rad"
+
+    clock = FakeClock(0.12)
+    explorer = ParameterExplorer(run, {"amplitude": ipywidgets.FloatSlider(value=0.5, min=0, max=2, step=0.1),
+                                       "duration": ipywidgets.FloatSlider(value=2.0, min=0.5, max=4, step=0.5)},
+                                 draw, viewer=viz.Viewer(robot, live=False), clock=clock)
+    assert calls == [(0.5, 2.0)] and all(not c.continuous_update for c in explorer.controls.values())
+    first_png = bytes(explorer.image.value)
+    assert first_png.startswith(b"\x89PNG") and "peak 0.50 rad" in explorer.status.value
+    assert explorer.playback.play.value == 0 and explorer.playback.slider.max == 40   # 2 s at 20 fps
+    explorer.controls["amplitude"].value = 1.5
+    explorer.controls["duration"].value = 4.0
+    assert calls[-1] == (1.5, 4.0) and bytes(explorer.image.value) != first_png
+    assert explorer.playback.slider.max == 80 and explorer.playback.play.value == 0 and not explorer.playback.play.playing
+    np.testing.assert_allclose(explorer.viewer.q, [0.0, 0.0])             # paused at t = 0
+    explorer.playback.seek(4.0)
+    np.testing.assert_allclose(explorer.viewer.q, 1.5 * np.sin(4.0) * np.array([1, -1]), atol=1e-12)
+    assert explorer.latencies == [pytest.approx(0.12 * 3)] * 3 and "0.36 s" in explorer.status.value
+    bundle = explorer._repr_mimebundle_()
+    assert "run the cell to use them" in bundle["text/html"] and "amplitude = 1.5" in bundle["text/plain"]
+    with pytest.raises(ValueError, match="at least one"):
+        ParameterExplorer(run, {}, draw)
