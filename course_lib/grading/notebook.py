@@ -299,11 +299,14 @@ def static_scan(source: str, forbidden) -> str:
     except SyntaxError:
         return ""                      # the run reports the syntax error itself
     banned = {n.rsplit(".", 1)[-1]: n for n in forbidden}
+    # a method (Class.method) is flagged only as an attribute (x.output), not as any name `output`
+    methods = {n.rsplit(".", 1)[-1] for n in forbidden if len(n.split(".")) >= 2 and n.split(".")[-2][:1].isupper()}
     found, escapes = [], []
     for node in ast.walk(tree):
         names = []
         if isinstance(node, ast.Name):
-            names.append(node.id)
+            if node.id not in methods:
+                names.append(node.id)
         elif isinstance(node, ast.Attribute):
             names.append(node.attr)
         elif isinstance(node, (ast.Import, ast.ImportFrom)):
@@ -311,7 +314,7 @@ def static_scan(source: str, forbidden) -> str:
             if isinstance(node, ast.ImportFrom) and node.module:
                 names.append(node.module.rsplit(".", 1)[-1])
         elif isinstance(node, ast.Constant) and isinstance(node.value, str):
-            names += [w for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", node.value) if w in banned]
+            names += [w for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", node.value) if w in banned and w not in methods]
         for n in names:
             if n in banned:
                 found.append(banned[n])
