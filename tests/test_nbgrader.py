@@ -32,7 +32,7 @@ except ImportError:  # pragma: no cover - the dev extra installs it
     pytest.skip("nbgrader is not installed (pip install -e '.[nbgrader]')", allow_module_level=True)
 
 #: course notebooks exported besides the toy (two, to keep CI time low)
-COURSE = ["00_setup_check"]
+COURSE = ["00_setup_check", "07_adaptive_stc"]
 BIN = Path(sys.executable).parent
 
 
