@@ -10,8 +10,11 @@ Public API (one module per textbook concept)
 robot           load_robot, Robot, Link, RobotDataError: robots as data, strictly checked
 kinematics      dh_matrix, link_transforms, link_frames, forward_kinematics, geometric_jacobian,
                 rpy_angles, rpy_matrix (Son's Euler angles)
-dynamics        inverse_dynamics, mass_matrix, coriolis_matrix, coriolis_vector, gravity_vector,
-                forward_dynamics, kinetic_energy, potential_energy (numpy reference and numba fast path)
+model           compile(robot, backend="numpy"|"numba"|"generated"): the model object, whose methods
+                inverse_dynamics, mass_matrix, coriolis_matrix, coriolis_vector, gravity_vector,
+                forward_dynamics, kinetic_energy, potential_energy take one state or a batch
+dynamics        the same functions with the robot first (the notebooks' functional API);
+                reference: the readable numpy algorithms every backend is tested against
 lagrange, newton_euler, codegen
                 symbolic Lagrange-Euler (Son ch. 3) and Newton-Euler (Hoifodt ch. 3) derivations,
                 generated closed forms (``python -m course_lib derive``)
@@ -28,9 +31,10 @@ exercises, grading
                 exercise checks; ``python -m course_lib release|grade``
 """
 from . import dynamics, kinematics
+from .model import Model, compile
 from .robot import Link, Robot, RobotDataError, load_robot, robot_files
 
 __version__ = "0.1.0"
 
 __all__ = ["Link", "Robot", "RobotDataError", "load_robot", "robot_files", "kinematics", "dynamics",
-           "__version__"]
+           "compile", "Model", "__version__"]

@@ -6,10 +6,15 @@ drops out on its own), eliminates common subexpressions (``sympy.cse`` with
 ``optimizations="basic"``) and prints a Python module that imports only numpy and defines
 
 ``inverse_dynamics(q, qd, qdd)``, ``mass_matrix(q)``, ``gravity_vector(q)``,
-``coriolis_vector(q, qd)`` (``C(q, qd) qd``) and ``forward_dynamics(q, qd, tau)``,
+``coriolis_vector(q, qd)`` (``C(q, qd) qd``), ``coriolis_matrix(q, qd)``, ``forward_dynamics(q, qd, tau)``,
+``kinetic_energy(q, qd)`` and ``potential_energy(q)``,
 
-the names of :mod:`course_lib.dynamics` without the robot argument, each taking one state ``(n,)``
-or a batch ``(N, n)``.  ``python -m course_lib derive ROBOT.toml --method newton-euler -o mod.py``
+the methods of the model object (:mod:`course_lib.model`) without the robot, each taking one state
+``(n,)`` or a batch ``(N, n)``.  ``coriolis_matrix`` takes the Christoffel symbols of the generated
+``M`` with complex-step derivatives (exact to round-off, no further derivation), ``kinetic_energy`` is
+``1/2 qd' M qd`` and ``potential_energy`` is derived like the rest.  The module records the robot's
+:attr:`~course_lib.robot.Robot.digest` (``ROBOT_DIGEST``) and gravity (``GRAVITY``), so a model never
+uses it for another robot (:func:`module_for`).  ``python -m course_lib derive ROBOT.toml --method newton-euler -o mod.py``
 runs it from the shell (:mod:`course_lib.__main__`).
 
 Operation count (the rule, exactly)
@@ -27,6 +32,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+import types
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +42,8 @@ from sympy.printing.pycode import PythonCodePrinter
 from . import lagrange, newton_euler
 from .symbolic import Program, from_robot
 
-__all__ = ["METHODS", "GeneratedModule", "generate", "count_operations", "write_module"]
+__all__ = ["METHODS", "GeneratedModule", "generate", "count_operations", "write_module", "load_module",
+           "module_for", "derived_dir"]
 
 #: The two derivation routes ``generate`` accepts.
 METHODS = ("newton-euler", "lagrange")
@@ -147,7 +154,22 @@ def _derive(robot, method):
                "coriolis_vector": (prog, list(model.Cqd))}
     else:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    out["potential_energy"] = _potential(sr)
     return sr, out
+
+
+def _potential(sr):
+    """``P = -sum_i m_i gravity . c_i(q)`` (Hoifodt 2011 eq 6.32) from the link transforms."""
+    prog = Program()
+    T = sp.eye(4)
+    P = sp.Integer(0)
+    for i, ln in enumerate(sr.links):
+        T = (T * sr.link_transform(i)).applyfunc(prog.let)
+        if ln.mass == 0:
+            continue
+        c = T[:3, :3] * ln.com + T[:3, 3]
+        P = P - ln.mass * sum(sr.gravity[k] * c[k] for k in range(3))
+    return prog, [prog.let(sp.expand(P))]
 
 
 def _function(name, sr, prog, outputs, shape):
@@ -187,7 +209,8 @@ def _function(name, sr, prog, outputs, shape):
             if sym in used:
                 head.append(f"{sym} = {arg}[{i}]")
     body = head + lines
-    body.append(f"out = np.empty(batch + {shape!r})")
+    body.append(f"out = np.empty(batch + {shape!r}, dtype)" if name == "mass_matrix"
+                else f"out = np.empty(batch + {shape!r})")
     if len(shape) == 1:
         for i, e in enumerate(finals):
             body.append(f"out[..., {i}] = {_printer.doprint(e)}")
@@ -210,13 +233,17 @@ _HEADER = '''\
 
 Standalone: imports numpy (and the standard library's math) only.  Every function takes one state (arrays of shape ({n},)) or a
 batch ((N, {n})); single states broadcast against batches.  Units: rad, rad/s, rad/s^2, N m, kg m^2.
-Gravity, lengths, masses and inertias of the robot file are substituted as numbers.
+Gravity, lengths, masses and inertias of the robot file are substituted as numbers (ROBOT_DIGEST:
+the SHA-256 of those numbers, which the model object checks before it uses this module).
 
     tau = inverse_dynamics(q, qd, qdd)      joint torques M(q) qdd + C(q, qd) qd + g(q)
     M = mass_matrix(q)                      joint-space inertia matrix ({n}, {n})
     g = gravity_vector(q)                   gravity torques
     h = coriolis_vector(q, qd)              Coriolis and centrifugal torques C(q, qd) qd
+    C = coriolis_matrix(q, qd)              Christoffel C(q, qd) [N m s], dM/dq by complex steps
     qdd = forward_dynamics(q, qd, tau)      accelerations M^-1 (tau - C qd - g)
+    K = kinetic_energy(q, qd)               1/2 qd' M(q) qd [J]
+    P = potential_energy(q)                 -sum m_i gravity . c_i(q) [J]
 
 Arithmetic operations after common-subexpression elimination (sympy.count_ops: additions,
 subtractions, multiplications, divisions, powers, negations; the sines and cosines apart):
@@ -227,6 +254,8 @@ import math
 import numpy as np
 
 ROBOT_NAME = {robot_name!r}
+ROBOT_DIGEST = {digest!r}
+GRAVITY = {gravity!r}
 METHOD = {method!r}
 N_JOINTS = {n}
 OPERATION_COUNTS = {operations!r}
@@ -256,7 +285,27 @@ _FUNCS = {
     "mass_matrix": ("q", "Joint-space inertia matrix M(q) [kg m^2], symmetric, shape (n, n) or (N, n, n)."),
     "gravity_vector": ("q", "Gravity torques g(q) [N m]: the torques that hold the arm at rest."),
     "coriolis_vector": ("q, qd", "Coriolis and centrifugal torques C(q, qd) qd [N m]."),
+    "potential_energy": ("q", "Potential energy P(q) = -sum m_i gravity . c_i(q) [J], zero at the base origin."),
 }
+
+
+def _emit_mass_matrix(fc: FunctionCode, n: int) -> str:
+    """``mass_matrix(q)`` and ``_mass_matrix(q, sin, cos, batch, dtype)``: the body works for complex q."""
+    lines = [
+        "def mass_matrix(q):",
+        f'    """{_FUNCS["mass_matrix"][1]}"""',
+        "    (q,), single = _states(('q', q))",
+        "    if single:  # Python floats: far less overhead than numpy for one state",
+        "        return _mass_matrix(q[0].tolist(), math.sin, math.cos, (), float)",
+        "    return _mass_matrix(q.T, np.sin, np.cos, q.shape[:1], float)",
+        "",
+        "",
+        "def _mass_matrix(q, sin, cos, batch, dtype):",
+        '    """M from the joint angles q indexed by joint (floats, or arrays over a batch; real or complex)."""']
+    lines += ["    " + ln for ln in fc.body]
+    lines.append("    return out")
+    return "\n".join(lines) + "\n"
+
 
 
 def _emit(fc: FunctionCode) -> str:
@@ -271,7 +320,7 @@ def _emit(fc: FunctionCode) -> str:
              f"        sin, cos, batch = np.sin, np.cos, {names[0]}.shape[:1]",
              f"        {', '.join(names)} = {', '.join(f'{a}.T' for a in names)}"]
     lines += ["    " + ln for ln in fc.body]
-    lines.append("    return out")
+    lines.append("    return out[..., 0]" if fc.name == "potential_energy" else "    return out")
     return "\n".join(lines) + "\n"
 
 
@@ -284,6 +333,30 @@ def forward_dynamics(q, qd, tau):
         return np.linalg.solve(mass_matrix(q), tau - inverse_dynamics(q, qd, np.zeros_like(q)))
     h = inverse_dynamics(q, qd, np.zeros_like(q))
     return np.linalg.solve(mass_matrix(q), (tau - h)[..., None])[..., 0]
+
+
+def kinetic_energy(q, qd):
+    """Kinetic energy K = 1/2 qd' M(q) qd [J], shape () or (N,)."""
+    (q, qd), single = _states(("q", q), ("qd", qd))
+    K = 0.5 * np.einsum("Si,Sij,Sj->S", qd, _mass_matrix(q.T, np.sin, np.cos, q.shape[:1], float), qd)
+    return K[0] if single else K
+
+
+def coriolis_matrix(q, qd):
+    """Coriolis matrix C(q, qd) [N m s]: C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k.
+
+    dM/dq by complex steps, M(q + i h e_k) = M(q) + i h dM/dq_k + O(h^2) with h = 1e-30: exact to
+    round-off (Squire and Trapp 1998).
+    """
+    (q, qd), single = _states(("q", q), ("qd", qd))
+    N, n = q.shape
+    h = 1e-30
+    qc = np.repeat(q.astype(complex), n, axis=0) + 1j * h * np.tile(np.eye(n), (N, 1))
+    dM = _mass_matrix(qc.T, np.sin, np.cos, qc.shape[:1], complex).imag.reshape(N, n, n, n) / h  # [S, k, i, j]
+    dMk = np.transpose(dM, (0, 2, 3, 1))                                                           # [S, i, j, k]
+    c = 0.5 * (dMk + np.transpose(dMk, (0, 1, 3, 2)) - np.transpose(dMk, (0, 3, 2, 1)))
+    C = np.einsum("Sijk,Sk->Sij", c, qd)
+    return C[0] if single else C
 '''
 
 
@@ -311,7 +384,8 @@ def generate(robot, method: str = "newton-euler") -> GeneratedModule:
     sr, parts = _derive(robot, method)
     t1 = time.perf_counter()
     n = sr.n
-    shapes = {"inverse_dynamics": (n,), "mass_matrix": (n, n), "gravity_vector": (n,), "coriolis_vector": (n,)}
+    shapes = {"inverse_dynamics": (n,), "mass_matrix": (n, n), "gravity_vector": (n,), "coriolis_vector": (n,),
+              "potential_energy": (1,)}
     funcs = {name: _function(name, sr, prog, outs, shapes[name]) for name, (prog, outs) in parts.items()}
     prog, outs = parts["inverse_dynamics"]
     size = count_operations([rhs for _, rhs in prog.outputs(outs)[0]] + outs)["total"]
@@ -320,8 +394,10 @@ def generate(robot, method: str = "newton-euler") -> GeneratedModule:
                          f"{fc.ops['sincos']} sin/cos, {fc.n_subexpressions} subexpressions"
                          for name, fc in funcs.items())
     header = _HEADER.format(robot_name=robot.name, method=method, n=n, op_lines=op_lines,
-                            operations={k: v["total"] for k, v in operations.items()})
-    source = header + "".join("\n\n" + _emit(fc) for fc in funcs.values()) + "\n" + _FORWARD
+                            operations={k: v["total"] for k, v in operations.items()},
+                            digest=robot.digest, gravity=tuple(float(x) for x in robot.gravity))
+    source = header + "".join("\n\n" + (_emit_mass_matrix(fc, n) if name == "mass_matrix" else _emit(fc))
+                              for name, fc in funcs.items()) + "\n" + _FORWARD
     t2 = time.perf_counter()
     return GeneratedModule(source=source, method=method, robot_name=robot.name, operations=operations,
                            seconds={"derivation": t1 - t0, "code generation": t2 - t1},
@@ -408,3 +484,41 @@ def write_derived(folder, robots=DERIVED_ROBOTS, methods=METHODS) -> dict:
             summary[f"{name}/{method}"] = derive_summary(name, method, module)
     write_module(json.dumps(summary, indent=1, sort_keys=True) + "\n", folder / "summary.json")
     return summary
+
+
+def derived_dir() -> Path:
+    """The folder of the precomputed modules (``data/derived``)."""
+    return Path(__file__).resolve().parent.parent / "data" / "derived"
+
+
+def load_module(source: str, name: str = "generated_dynamics", filename: str | None = None) -> types.ModuleType:
+    """A module object made from generated source text (not entered in ``sys.modules``)."""
+    module = types.ModuleType(name)
+    module.__file__ = filename or f"<{name}>"
+    exec(compile(source, module.__file__, "exec"), module.__dict__)
+    return module
+
+
+_MODULES: dict = {}  # (robot digest, method) -> module
+
+
+def module_for(robot, method: str = "newton-euler") -> types.ModuleType:
+    """The generated module of exactly this robot: a precomputed one whose ``ROBOT_DIGEST`` matches,
+    else one derived now (kept for the session)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    key = (robot.digest, method)
+    module = _MODULES.get(key)
+    if module is not None:
+        return module
+    suffix = derived_name("", method)
+    for path in sorted(derived_dir().glob(f"*{suffix}")):
+        text = path.read_text(encoding="utf-8")
+        if f"ROBOT_DIGEST = {robot.digest!r}" in text:
+            module = load_module(text, f"derived_{path.stem}", str(path))
+            break
+    else:
+        module = load_module(generate(robot, method).source, f"generated_{method.replace('-', '_')}")
+    _MODULES[key] = module
+    return module
+

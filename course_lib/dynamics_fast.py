@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of the numeric dynamics: RNEA, CRBA and forward dynamics.
 
-This is the fast path behind ``impl="numba"`` of :mod:`course_lib.dynamics`;
-call the public functions there, not these.  Every kernel loops over the
+This is the fast path behind ``backend="numba"`` of :func:`course_lib.compile` (and ``impl="numba"``
+of :mod:`course_lib.dynamics`); call the model, not these.  Every kernel loops over the
 samples of a batch with scalar code (no per-sample heap allocation) and is
 tested against the readable numpy reference to round-off
 (``tests/test_dynamics_fast.py``) and against Pinocchio.
@@ -19,17 +19,16 @@ tested against the readable numpy reference to round-off
   moment about the base origin ``N0 = I_c z_i - h_c x (z_i x o_i)``; then
   ``M[j, i] = M[i, j] = z_j . (N0 - o_j x F)`` for ``j <= i``.
 * :func:`forward_dynamics` -- ``qdd = M^-1 (tau - h)``, ``h`` from the RNEA at
-  ``qdd = 0``, by an in-place Cholesky factorisation ``M = L L'``.
+  ``qdd = 0``, by an in-place Cholesky factorisation ``M = L L'`` that reports
+  the first sample whose ``M`` is singular to a relative pivot tolerance.
 
 The parameters of a :class:`~course_lib.kinematics.Packed` are packed once
-into one contiguous float64 array of shape ``(n, 43)`` (cached per Packed
-object) so that a call type-checks few arguments.  Kernels are compiled on
+(:func:`kernel_params`, kept by the model that owns them) into one contiguous
+float64 array of shape ``(n, 43)`` so that a call type-checks few arguments.  Kernels are compiled on
 first call (``cache=True`` stores the machine code in ``__pycache__``), never
 at import.
 """
 from __future__ import annotations
-
-import weakref
 
 import numpy as np
 from numba import njit
@@ -40,28 +39,16 @@ __all__ = ["rnea", "crba", "forward_dynamics", "kernel_params"]
 _RPRE, _PPRE, _RPOST, _PPOST, _AXIS, _PJ, _MASS, _COM, _INER = 0, 9, 12, 21, 24, 27, 30, 31, 34
 _NCOL = 43
 
-_PARAMS: dict[int, tuple] = {}   # id(P) -> (weak reference to P, packed parameters)
-_LAST: tuple = (None, None)       # (P, parameters) of the latest call (keeps that one P alive)
 _F64 = np.dtype(np.float64)
 
 
 def kernel_params(P) -> np.ndarray:
-    """The packed kernel parameters of a Packed, shape (n, 43), cached while P lives.
+    """The packed kernel parameters of a Packed, shape (n, 43), read-only.
 
     Row i holds, in this order: ``R_pre`` (9, row-major), ``p_pre`` (3),
     ``R_post`` (9), ``p_post`` (3), ``axis`` (3), ``p_joint`` (3), ``mass``
-    (1), ``com`` (3), ``inertia`` (9, row-major), all SI.  The cache assumes
-    the arrays of P are never changed in place (robots are immutable: build a
-    new one with ``Robot.replace``).
+    (1), ``com`` (3), ``inertia`` (9, row-major), all SI.
     """
-    global _LAST
-    if _LAST[0] is P:  # the common case: the same robot as in the previous call
-        return _LAST[1]
-    key = id(P)
-    entry = _PARAMS.get(key)
-    if entry is not None and entry[0]() is P:
-        _LAST = (P, entry[1])
-        return entry[1]
     n = P.mass.shape[0]
     prm = np.ascontiguousarray(np.concatenate([
         P.R_pre.reshape(n, 9), P.p_pre, P.R_post.reshape(n, 9), P.p_post, P.axis, P.p_joint,
@@ -69,8 +56,6 @@ def kernel_params(P) -> np.ndarray:
     if prm.shape != (n, _NCOL):
         raise ValueError(f"packed robot arrays have inconsistent shapes: parameters {prm.shape}, expected {(n, _NCOL)}")
     prm.setflags(write=False)
-    _PARAMS[key] = (weakref.ref(P, lambda _r, k=key: _PARAMS.pop(k, None)), prm)
-    _LAST = (P, prm)
     return prm
 
 
@@ -336,18 +321,24 @@ def _crba_kernel(prm, q):
 # ----------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _cholesky_solve(A, b):
+def _cholesky_solve(A, b, rtol):
     """Solve A x = b in place (x into b) by Cholesky A = L L' (L into A's lower triangle).
 
-    Returns False, leaving A and b partly overwritten, when A is not
-    (numerically) positive definite.
+    Returns False, leaving A and b partly overwritten, when A is not positive
+    definite to the relative tolerance ``rtol``: a pivot ``d_j <= rtol max_k A_kk``
+    (or NaN) means A is singular up to round-off.
     """
     n = A.shape[0]
+    scale = 0.0
+    for j in range(n):
+        if A[j, j] > scale:
+            scale = A[j, j]
+    tol = rtol * scale
     for j in range(n):
         d = A[j, j]
         for k in range(j):
             d -= A[j, k] * A[j, k]
-        if not d > 0.0:  # also catches NaN
+        if not d > tol:  # also catches NaN
             return False
         d = np.sqrt(d)
         A[j, j] = d
@@ -370,7 +361,7 @@ def _cholesky_solve(A, b):
 
 
 @njit(cache=True, fastmath=False)
-def _fd_kernel(prm, q, qd, tau, g):
+def _fd_kernel(prm, q, qd, tau, g, rtol):
     """qdd (N, n) and the index of the first sample whose M is not positive definite (-1: none)."""
     N, n = q.shape
     qdd = np.empty((N, n))
@@ -392,7 +383,7 @@ def _fd_kernel(prm, q, qd, tau, g):
         x = qdd[s]
         for i in range(n):
             x[i] = tau[s, i] - h[i]
-        if not _cholesky_solve(M, x):
+        if not _cholesky_solve(M, x, rtol):
             for i in range(n):
                 x[i] = np.nan
             if bad < 0:
@@ -401,32 +392,22 @@ def _fd_kernel(prm, q, qd, tau, g):
 
 
 # ----------------------------------------------------------------------------------------------
-# Python entry points (called by course_lib.dynamics)
+# Python entry points (called by the model of course_lib.model)
 # ----------------------------------------------------------------------------------------------
 
-def rnea(P, q, qd, qdd, g):
-    """Joint torques (N, n) [N m] by the compiled RNEA; q, qd, qdd (N, n), g (3,) base frame [m/s^2]."""
-    return _rnea_kernel(kernel_params(P), _c(q), _c(qd), _c(qdd), _c(g))
+def rnea(prm, q, qd, qdd, g):
+    """Joint torques (N, n) [N m] by the compiled RNEA; prm from :func:`kernel_params`, q, qd, qdd (N, n),
+    g (3,) base frame [m/s^2]."""
+    return _rnea_kernel(prm, _c(q), _c(qd), _c(qdd), _c(g))
 
 
-def crba(P, q):
+def crba(prm, q):
     """Mass matrices (N, n, n) [kg m^2] by the compiled composite-rigid-body algorithm; q (N, n) [rad]."""
-    return _crba_kernel(kernel_params(P), _c(q))
+    return _crba_kernel(prm, _c(q))
 
 
-def forward_dynamics(P, q, qd, tau, g):
-    """Joint accelerations (N, n) [rad/s^2] solving ``M qdd = tau - h`` by Cholesky.
-
-    Raises
-    ------
-    numpy.linalg.LinAlgError
-        (a ValueError) when ``M`` of some sample is not positive definite
-        (a massless tail of the arm, or non-finite input); the message names
-        the first such sample.
-    """
-    qdd, bad = _fd_kernel(kernel_params(P), _c(q), _c(qd), _c(tau), _c(g))
-    if bad >= 0:
-        raise np.linalg.LinAlgError(
-            f"mass matrix is not positive definite at sample {bad} (q = {np.asarray(q)[bad].tolist()}); "
-            "a massless tail of the arm or a non-finite input makes forward dynamics undefined")
-    return qdd
+def forward_dynamics(prm, q, qd, tau, g, rtol):
+    """Joint accelerations (N, n) [rad/s^2] solving ``M qdd = tau - h`` by Cholesky, and the index of the
+    first sample whose ``M`` is singular to the relative pivot tolerance ``rtol`` (-1: none; that
+    sample's row and every later singular one are NaN)."""
+    return _fd_kernel(prm, _c(q), _c(qd), _c(tau), _c(g), float(rtol))

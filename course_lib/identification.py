@@ -29,8 +29,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .dynamics import _forward_recursion
-from .kinematics import as_batch
+from .reference import forward_recursion
+from .kinematics import as_batch, packed
 from .robot import Robot, RobotDataError
 from .trajectories import Trajectory
 
@@ -131,9 +131,9 @@ def regressor(robot, q, qd, qdd, gravity=None) -> np.ndarray:
     N = max(qb.shape[0], qdb.shape[0], qddb.shape[0])
     qb, qdb, qddb = (np.broadcast_to(a, (N, robot.n)) for a in (qb, qdb, qddb))
     g = np.asarray(robot.gravity if gravity is None else gravity, dtype=float)
-    P = robot.packed
+    P = packed(robot)
     n = robot.n
-    R, p, kin = _forward_recursion(P, qb, qdb, qddb, g)
+    R, p, kin = forward_recursion(P, qb, qdb, qddb, g)
     blocks = []                                   # per link: wrench (F; N about origin) per parameter, (N, 6, 10)
     for w, wd, a in kin:
         B = np.zeros((N, 6, 10))

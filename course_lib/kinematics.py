@@ -21,6 +21,7 @@ import numpy as np
 __all__ = [
     "dh_matrix", "link_transform", "link_transforms", "link_frames", "forward_kinematics",
     "joint_axes", "com_positions", "geometric_jacobian", "rpy_matrix", "rpy_angles", "as_batch",
+    "Packed", "pack_robot", "packed", "relative_transforms",
 ]
 
 
@@ -125,7 +126,7 @@ class Packed:
 
 
 def pack_robot(robot) -> Packed:
-    """The :class:`Packed` arrays of a robot (called once, when the robot is built)."""
+    """The :class:`Packed` arrays of a robot, built afresh (:func:`packed` keeps them per robot)."""
     n = len(robot.links)
     R_pre = np.zeros((n, 3, 3))
     p_pre = np.zeros((n, 3))
@@ -150,8 +151,23 @@ def pack_robot(robot) -> Packed:
                   gravity=np.array(robot.gravity, dtype=float))
 
 
-def _relative(P: Packed, q: np.ndarray):
-    """Rotation (N, n, 3, 3) and origin (N, n, 3) of frame i in frame i-1."""
+def packed(robot) -> Packed:
+    """The :class:`Packed` arrays of a robot, built on first use and kept in ``robot.memo``.
+
+    Robots are immutable (a change makes a new robot with :meth:`~course_lib.robot.Robot.replace`),
+    so the arrays never go stale; they are read-only.
+    """
+    P = robot.memo.get("packed")
+    if P is None:
+        P = pack_robot(robot)
+        for a in vars(P).values():
+            a.setflags(write=False)
+        robot.memo["packed"] = P
+    return P
+
+
+def relative_transforms(P: Packed, q: np.ndarray):
+    """Rotation (N, n, 3, 3) and origin (N, n, 3) of frame i in frame i-1 for a batch q (N, n) [rad]."""
     Rz = _rz(q)                                                    # (N, n, 3, 3)
     R = np.einsum("nij,Snjk,nkl->Snil", P.R_pre, Rz, P.R_post)
     p = P.p_pre[None] + np.einsum("nij,Snjk,nk->Sni", P.R_pre, Rz, P.p_post)
@@ -166,7 +182,7 @@ def link_transform(link, q_i, convention: str = "standard") -> np.ndarray:
 def link_transforms(robot, q) -> np.ndarray:
     """All link transforms ``A_{i-1}^i``, shape (n, 4, 4) or (N, n, 4, 4)."""
     qb, single = as_batch(q, robot.n)
-    R, p = _relative(robot.packed, qb)
+    R, p = relative_transforms(packed(robot), qb)
     A = np.zeros(R.shape[:2] + (4, 4))
     A[..., :3, :3], A[..., :3, 3], A[..., 3, 3] = R, p, 1.0
     return A[0] if single else A
@@ -209,7 +225,7 @@ def joint_axes(robot, q) -> tuple[np.ndarray, np.ndarray]:
     modified DH: about z_i through the origin of frame i.
     """
     qb, single = as_batch(q, robot.n)
-    axis, point = _joint_axes(robot.packed, link_frames(robot, qb))
+    axis, point = _joint_axes(packed(robot), link_frames(robot, qb))
     return (axis[0], point[0]) if single else (axis, point)
 
 
@@ -224,7 +240,7 @@ def com_positions(robot, q) -> np.ndarray:
     """Centre of mass of every link in the base frame [m], shape (..., n, 3)."""
     qb, single = as_batch(q, robot.n)
     T = link_frames(robot, qb)
-    c = T[:, 1:, :3, 3] + np.einsum("Snij,nj->Sni", T[:, 1:, :3, :3], robot.packed.com)
+    c = T[:, 1:, :3, 3] + np.einsum("Snij,nj->Sni", T[:, 1:, :3, :3], packed(robot).com)
     return c[0] if single else c
 
 
@@ -251,7 +267,7 @@ def geometric_jacobian(robot, q, point=None) -> np.ndarray:
     """
     qb, single = as_batch(q, robot.n)
     T = link_frames(robot, qb)
-    z, o = _joint_axes(robot.packed, T)
+    z, o = _joint_axes(packed(robot), T)
     pe = T[:, -1, :3, 3]
     if point is not None:
         pe = pe + T[:, -1, :3, :3] @ np.asarray(point, dtype=float)

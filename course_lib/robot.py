@@ -26,7 +26,6 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -230,6 +229,13 @@ class Robot:
         Links 1..n, base outwards.
     file : str or None
         The file the robot was loaded from, if any.
+
+    Attributes
+    ----------
+    memo : dict
+        Where the computing layers keep what they derive from this robot once (the packed arrays of
+        :func:`course_lib.kinematics.packed`, the models of :func:`course_lib.compile`).  Not data:
+        never compared, copied or pickled; safe because a robot never changes.
     """
 
     name: str
@@ -238,8 +244,7 @@ class Robot:
     gravity: tuple[float, float, float]
     links: tuple[Link, ...]
     file: str | None = field(default=None, compare=False)
-    #: Packed parameter arrays of the numeric kernels (built once, never part of equality).
-    packed: Any = field(default=None, init=False, repr=False, compare=False)
+    memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         f = self.file
@@ -257,13 +262,30 @@ class Robot:
             if not isinstance(ln, Link):
                 _fail(f, k, None, "links must be Link objects", ln)
         object.__setattr__(self, "links", links)
-        from .kinematics import pack_robot  # late import: kinematics imports this module
-        object.__setattr__(self, "packed", pack_robot(self))
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["memo"] = {}
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
 
     @property
     def n(self) -> int:
         """Number of joints."""
         return len(self.links)
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of what the dynamics depend on: convention, gravity and every link's DH and inertial
+        numbers (exact float text).  A generated module records it to prove which robot it is for."""
+        import hashlib
+
+        rows = [self.convention, repr(tuple(self.gravity))]
+        for ln in self.links:
+            rows.append(repr((ln.a, ln.alpha, ln.d, ln.theta, ln.mass, tuple(ln.com), tuple(ln.inertia))))
+        return hashlib.sha256("\n".join(rows).encode()).hexdigest()
 
     @property
     def unphysical_links(self) -> dict[int, str]:

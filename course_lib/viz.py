@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .kinematics import as_batch, link_frames
+from .kinematics import as_batch, link_frames, pack_robot
 from .meshcat_server import (_OPEN_VIEWERS, ViewerError, ViewerServer, _connection, _connection_if_running, _note,
                              current_server, start_server, stop_server)
 
@@ -319,7 +319,7 @@ def scene_items(robot, frames: bool = True, com: bool = True, payload=None) -> l
     -------
     list of items with ``frame``, ``name``, ``kind``, ``size``, ``color``, ``pose``.
     """
-    P = robot.packed
+    P = pack_robot(robot)
     L = arm_scale(robot)
     r = 0.035 * L
     items: list[_Item] = [_Item(0, "base", "cylinder", (0.5 * r, 3.0 * r), COLORS["base"],

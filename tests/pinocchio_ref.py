@@ -32,8 +32,10 @@ def to_pinocchio(robot):
     """
     import pinocchio as pin
 
+    from course_lib.kinematics import pack_robot
+
     model = pin.Model()
-    P = robot.packed
+    P = pack_robot(robot)
     parent = 0
     prev_post = pin.SE3.Identity()
     for i in range(robot.n):

@@ -2,13 +2,17 @@
 
 Standalone: imports numpy (and the standard library's math) only.  Every function takes one state (arrays of shape (6,)) or a
 batch ((N, 6)); single states broadcast against batches.  Units: rad, rad/s, rad/s^2, N m, kg m^2.
-Gravity, lengths, masses and inertias of the robot file are substituted as numbers.
+Gravity, lengths, masses and inertias of the robot file are substituted as numbers (ROBOT_DIGEST:
+the SHA-256 of those numbers, which the model object checks before it uses this module).
 
     tau = inverse_dynamics(q, qd, qdd)      joint torques M(q) qdd + C(q, qd) qd + g(q)
     M = mass_matrix(q)                      joint-space inertia matrix (6, 6)
     g = gravity_vector(q)                   gravity torques
     h = coriolis_vector(q, qd)              Coriolis and centrifugal torques C(q, qd) qd
+    C = coriolis_matrix(q, qd)              Christoffel C(q, qd) [N m s], dM/dq by complex steps
     qdd = forward_dynamics(q, qd, tau)      accelerations M^-1 (tau - C qd - g)
+    K = kinetic_energy(q, qd)               1/2 qd' M(q) qd [J]
+    P = potential_energy(q)                 -sum m_i gravity . c_i(q) [J]
 
 Arithmetic operations after common-subexpression elimination (sympy.count_ops: additions,
 subtractions, multiplications, divisions, powers, negations; the sines and cosines apart):
@@ -16,15 +20,18 @@ subtractions, multiplications, divisions, powers, negations; the sines and cosin
     mass_matrix: 1140 (ADD 240, SUB 204, MUL 689, DIV 0, POW 0, NEG 7), 12 sin/cos, 309 subexpressions
     gravity_vector: 76 (ADD 9, SUB 15, MUL 50, DIV 0, POW 0, NEG 2), 8 sin/cos, 37 subexpressions
     coriolis_vector: 3627 (ADD 792, SUB 732, MUL 2089, DIV 0, POW 6, NEG 8), 12 sin/cos, 855 subexpressions
+    potential_energy: 28 (ADD 7, SUB 5, MUL 16, DIV 0, POW 0, NEG 0), 7 sin/cos, 8 subexpressions
 """
 import math
 
 import numpy as np
 
 ROBOT_NAME = 'ABB IRB 140 (Hoifodt 2011)'
+ROBOT_DIGEST = 'c6d599869d2b3fa1bababcc37e11b6b4f070b93c4218f0026fffeff95bf47d3e'
+GRAVITY = (0.0, 0.0, -9.81)
 METHOD = 'lagrange'
 N_JOINTS = 6
-OPERATION_COUNTS = {'inverse_dynamics': 4347, 'mass_matrix': 1140, 'gravity_vector': 76, 'coriolis_vector': 3627}
+OPERATION_COUNTS = {'inverse_dynamics': 4347, 'mass_matrix': 1140, 'gravity_vector': 76, 'coriolis_vector': 3627, 'potential_energy': 28}
 
 
 def _states(*pairs):
@@ -1037,11 +1044,12 @@ def mass_matrix(q):
     """Joint-space inertia matrix M(q) [kg m^2], symmetric, shape (n, n) or (N, n, n)."""
     (q,), single = _states(('q', q))
     if single:  # Python floats: far less overhead than numpy for one state
-        sin, cos, batch = math.sin, math.cos, ()
-        q = q[0].tolist()
-    else:  # one column array per joint
-        sin, cos, batch = np.sin, np.cos, q.shape[:1]
-        q = q.T
+        return _mass_matrix(q[0].tolist(), math.sin, math.cos, (), float)
+    return _mass_matrix(q.T, np.sin, np.cos, q.shape[:1], float)
+
+
+def _mass_matrix(q, sin, cos, batch, dtype):
+    """M from the joint angles q indexed by joint (floats, or arrays over a batch; real or complex)."""
     s1 = sin(q[0])
     c1 = cos(q[0])
     s2 = sin(q[1])
@@ -1363,7 +1371,7 @@ def mass_matrix(q):
     t480 = t145*t424 + t146*t425 + t147*t427 + t148*t428 + t149*t429 + t150*t431 + t151*t432 + t152*t433 + t153*t435 - t26*t426 + t28*t430 + t30*t434
     t481 = t145*t385 + t146*t384 - t148*t381 - t149*t380 + t151*t436 - t152*t437
     t482 = t38*t437 + t39*t436 + x5
-    out = np.empty(batch + (6, 6))
+    out = np.empty(batch + (6, 6), dtype)
     out[..., 0, 0] = t442
     out[..., 0, 1] = -t446
     out[..., 1, 0] = out[..., 0, 1]
@@ -2359,6 +2367,35 @@ def coriolis_vector(q, qd):
     return out
 
 
+def potential_energy(q):
+    """Potential energy P(q) = -sum m_i gravity . c_i(q) [J], zero at the base origin."""
+    (q,), single = _states(('q', q))
+    if single:  # Python floats: far less overhead than numpy for one state
+        sin, cos, batch = math.sin, math.cos, ()
+        q = q[0].tolist()
+    else:  # one column array per joint
+        sin, cos, batch = np.sin, np.cos, q.shape[:1]
+        q = q.T
+    s2 = sin(q[1])
+    c2 = cos(q[1])
+    s3 = sin(q[2])
+    c3 = cos(q[2])
+    c4 = cos(q[3])
+    s5 = sin(q[4])
+    c5 = cos(q[4])
+    t8 = 0.36*c2 + 0.352
+    t13 = c2*c3 - s2*s3
+    t14 = c2*s3 + c3*s2
+    t21 = c4*t13
+    t23 = 0.38*t14 - t8
+    t29 = c5*t14 + s5*t21
+    t38 = t23 + 0.065*t29
+    t39 = -34.31538*c2 + 73.575*t14 - 245.25*t23 + 0.35316*t29 - 9.81*t38 + 215.82*t8 + 69.92568
+    out = np.empty(batch + (1,))
+    out[..., 0] = t39
+    return out[..., 0]
+
+
 def forward_dynamics(q, qd, tau):
     """Joint accelerations qdd = M(q)^-1 (tau - C(q, qd) qd - g(q)) [rad/s^2]."""
     (q, qd, tau), single = _states(("q", q), ("qd", qd), ("tau", tau))
@@ -2367,3 +2404,27 @@ def forward_dynamics(q, qd, tau):
         return np.linalg.solve(mass_matrix(q), tau - inverse_dynamics(q, qd, np.zeros_like(q)))
     h = inverse_dynamics(q, qd, np.zeros_like(q))
     return np.linalg.solve(mass_matrix(q), (tau - h)[..., None])[..., 0]
+
+
+def kinetic_energy(q, qd):
+    """Kinetic energy K = 1/2 qd' M(q) qd [J], shape () or (N,)."""
+    (q, qd), single = _states(("q", q), ("qd", qd))
+    K = 0.5 * np.einsum("Si,Sij,Sj->S", qd, _mass_matrix(q.T, np.sin, np.cos, q.shape[:1], float), qd)
+    return K[0] if single else K
+
+
+def coriolis_matrix(q, qd):
+    """Coriolis matrix C(q, qd) [N m s]: C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k.
+
+    dM/dq by complex steps, M(q + i h e_k) = M(q) + i h dM/dq_k + O(h^2) with h = 1e-30: exact to
+    round-off (Squire and Trapp 1998).
+    """
+    (q, qd), single = _states(("q", q), ("qd", qd))
+    N, n = q.shape
+    h = 1e-30
+    qc = np.repeat(q.astype(complex), n, axis=0) + 1j * h * np.tile(np.eye(n), (N, 1))
+    dM = _mass_matrix(qc.T, np.sin, np.cos, qc.shape[:1], complex).imag.reshape(N, n, n, n) / h  # [S, k, i, j]
+    dMk = np.transpose(dM, (0, 2, 3, 1))                                                           # [S, i, j, k]
+    c = 0.5 * (dMk + np.transpose(dMk, (0, 1, 3, 2)) - np.transpose(dMk, (0, 3, 2, 1)))
+    C = np.einsum("Sijk,Sk->Sij", c, qd)
+    return C[0] if single else C

@@ -2,13 +2,17 @@
 
 Standalone: imports numpy (and the standard library's math) only.  Every function takes one state (arrays of shape (6,)) or a
 batch ((N, 6)); single states broadcast against batches.  Units: rad, rad/s, rad/s^2, N m, kg m^2.
-Gravity, lengths, masses and inertias of the robot file are substituted as numbers.
+Gravity, lengths, masses and inertias of the robot file are substituted as numbers (ROBOT_DIGEST:
+the SHA-256 of those numbers, which the model object checks before it uses this module).
 
     tau = inverse_dynamics(q, qd, qdd)      joint torques M(q) qdd + C(q, qd) qd + g(q)
     M = mass_matrix(q)                      joint-space inertia matrix (6, 6)
     g = gravity_vector(q)                   gravity torques
     h = coriolis_vector(q, qd)              Coriolis and centrifugal torques C(q, qd) qd
+    C = coriolis_matrix(q, qd)              Christoffel C(q, qd) [N m s], dM/dq by complex steps
     qdd = forward_dynamics(q, qd, tau)      accelerations M^-1 (tau - C qd - g)
+    K = kinetic_energy(q, qd)               1/2 qd' M(q) qd [J]
+    P = potential_energy(q)                 -sum m_i gravity . c_i(q) [J]
 
 Arithmetic operations after common-subexpression elimination (sympy.count_ops: additions,
 subtractions, multiplications, divisions, powers, negations; the sines and cosines apart):
@@ -16,15 +20,18 @@ subtractions, multiplications, divisions, powers, negations; the sines and cosin
     mass_matrix: 1575 (ADD 440, SUB 180, MUL 947, DIV 0, POW 0, NEG 8), 12 sin/cos, 413 subexpressions
     gravity_vector: 84 (ADD 21, SUB 10, MUL 50, DIV 0, POW 0, NEG 3), 8 sin/cos, 42 subexpressions
     coriolis_vector: 4794 (ADD 1137, SUB 902, MUL 2735, DIV 0, POW 6, NEG 14), 12 sin/cos, 1157 subexpressions
+    potential_energy: 28 (ADD 5, SUB 6, MUL 17, DIV 0, POW 0, NEG 0), 7 sin/cos, 10 subexpressions
 """
 import math
 
 import numpy as np
 
 ROBOT_NAME = 'PUMA 600 (Son 1993)'
+ROBOT_DIGEST = 'e1293d0c20b871fbcfd5cdc0caef3a697a0f8894d867cec4b133090b4c24dff1'
+GRAVITY = (0.0, 0.0, -9.8)
 METHOD = 'lagrange'
 N_JOINTS = 6
-OPERATION_COUNTS = {'inverse_dynamics': 5894, 'mass_matrix': 1575, 'gravity_vector': 84, 'coriolis_vector': 4794}
+OPERATION_COUNTS = {'inverse_dynamics': 5894, 'mass_matrix': 1575, 'gravity_vector': 84, 'coriolis_vector': 4794, 'potential_energy': 28}
 
 
 def _states(*pairs):
@@ -1397,11 +1404,12 @@ def mass_matrix(q):
     """Joint-space inertia matrix M(q) [kg m^2], symmetric, shape (n, n) or (N, n, n)."""
     (q,), single = _states(('q', q))
     if single:  # Python floats: far less overhead than numpy for one state
-        sin, cos, batch = math.sin, math.cos, ()
-        q = q[0].tolist()
-    else:  # one column array per joint
-        sin, cos, batch = np.sin, np.cos, q.shape[:1]
-        q = q.T
+        return _mass_matrix(q[0].tolist(), math.sin, math.cos, (), float)
+    return _mass_matrix(q.T, np.sin, np.cos, q.shape[:1], float)
+
+
+def _mass_matrix(q, sin, cos, batch, dtype):
+    """M from the joint angles q indexed by joint (floats, or arrays over a batch; real or complex)."""
     s1 = sin(q[0])
     c1 = cos(q[0])
     s2 = sin(q[1])
@@ -1827,7 +1835,7 @@ def mass_matrix(q):
     t542 = t540 + t541
     t543 = -t132*t421 + t133*t420 + t134*t417 + t135*t416 + t136*t472 - t137*t473
     t544 = t38*t473 + t39*t472 + x9
-    out = np.empty(batch + (6, 6))
+    out = np.empty(batch + (6, 6), dtype)
     out[..., 0, 0] = t480
     out[..., 0, 1] = t486
     out[..., 1, 0] = out[..., 0, 1]
@@ -3130,6 +3138,37 @@ def coriolis_vector(q, qd):
     return out
 
 
+def potential_energy(q):
+    """Potential energy P(q) = -sum m_i gravity . c_i(q) [J], zero at the base origin."""
+    (q,), single = _states(('q', q))
+    if single:  # Python floats: far less overhead than numpy for one state
+        sin, cos, batch = math.sin, math.cos, ()
+        q = q[0].tolist()
+    else:  # one column array per joint
+        sin, cos, batch = np.sin, np.cos, q.shape[:1]
+        q = q.T
+    s2 = sin(q[1])
+    c2 = cos(q[1])
+    s3 = sin(q[2])
+    c3 = cos(q[2])
+    c4 = cos(q[3])
+    s5 = sin(q[4])
+    c5 = cos(q[4])
+    t6 = 0.432*s2
+    x0 = c2*s3
+    x1 = c3*s2
+    t13 = x0 + x1
+    t14 = t6 + 0.019*x0 + 0.019*x1
+    t15 = c2*c3 - s2*s3
+    t22 = c4*t13
+    t24 = t14 - 0.432*t15
+    t30 = c5*t15 - s5*t22
+    t37 = 27.8937742608*s2 - 60.6429978*t14 + 12.7998490508*t15 - 20.61527804*t24 + 0.0965610268*t30 - 129.1378438*t6
+    out = np.empty(batch + (1,))
+    out[..., 0] = t37
+    return out[..., 0]
+
+
 def forward_dynamics(q, qd, tau):
     """Joint accelerations qdd = M(q)^-1 (tau - C(q, qd) qd - g(q)) [rad/s^2]."""
     (q, qd, tau), single = _states(("q", q), ("qd", qd), ("tau", tau))
@@ -3138,3 +3177,27 @@ def forward_dynamics(q, qd, tau):
         return np.linalg.solve(mass_matrix(q), tau - inverse_dynamics(q, qd, np.zeros_like(q)))
     h = inverse_dynamics(q, qd, np.zeros_like(q))
     return np.linalg.solve(mass_matrix(q), (tau - h)[..., None])[..., 0]
+
+
+def kinetic_energy(q, qd):
+    """Kinetic energy K = 1/2 qd' M(q) qd [J], shape () or (N,)."""
+    (q, qd), single = _states(("q", q), ("qd", qd))
+    K = 0.5 * np.einsum("Si,Sij,Sj->S", qd, _mass_matrix(q.T, np.sin, np.cos, q.shape[:1], float), qd)
+    return K[0] if single else K
+
+
+def coriolis_matrix(q, qd):
+    """Coriolis matrix C(q, qd) [N m s]: C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k.
+
+    dM/dq by complex steps, M(q + i h e_k) = M(q) + i h dM/dq_k + O(h^2) with h = 1e-30: exact to
+    round-off (Squire and Trapp 1998).
+    """
+    (q, qd), single = _states(("q", q), ("qd", qd))
+    N, n = q.shape
+    h = 1e-30
+    qc = np.repeat(q.astype(complex), n, axis=0) + 1j * h * np.tile(np.eye(n), (N, 1))
+    dM = _mass_matrix(qc.T, np.sin, np.cos, qc.shape[:1], complex).imag.reshape(N, n, n, n) / h  # [S, k, i, j]
+    dMk = np.transpose(dM, (0, 2, 3, 1))                                                           # [S, i, j, k]
+    c = 0.5 * (dMk + np.transpose(dMk, (0, 1, 3, 2)) - np.transpose(dMk, (0, 3, 2, 1)))
+    C = np.einsum("Sijk,Sk->Sij", c, qd)
+    return C[0] if single else C

@@ -1,0 +1,447 @@
+"""The model object: one robot's dynamics behind one backend, ``model = course_lib.compile(robot)``.
+
+A model owns what its backend needs, prepared once (the packed parameter arrays, the compiled
+kernels' parameter table, a generated module), so a call only checks shapes and computes::
+
+    model = course_lib.compile(robot, backend="numba")     # or "numpy", "generated"
+    tau = model.inverse_dynamics(q, qd, qdd)               # M(q) qdd + C(q, qd) qd + g(q)
+
+Every method takes one state (``q`` of shape ``(n,)``) or a batch (``(N, n)``); single states
+broadcast against batches; vectors come back ``(n,)``/``(N, n)``, matrices ``(n, n)``/``(N, n, n)``,
+energies ``()``/``(N,)``.  Units: rad, rad/s, rad/s^2, N m, kg m^2, J; ``gravity`` (base frame,
+m/s^2) is the robot's unless given.
+
+Backends (one class each, all tested against the reference through one parametrised suite,
+``tests/test_model.py``):
+
+``"numpy"`` (:class:`NumpyModel`)
+    The readable reference (:mod:`course_lib.reference`): recursive Newton-Euler, ``M`` by unit
+    accelerations, the kinetic energy from link velocities.
+``"numba"`` (:class:`NumbaModel`, the default when numba is installed)
+    Compiled kernels (:mod:`course_lib.dynamics_fast`): the same recursion, a composite-rigid-body
+    ``M`` and a Cholesky forward dynamics, one loop over the batch.
+``"generated"`` (:class:`GeneratedModel`)
+    A standalone module derived symbolically for this robot with its numbers substituted
+    (:mod:`course_lib.codegen`; the shipped robots' modules are precomputed).  Gravity is one of
+    its numbers: another gravity than the robot's raises (zero gravity is allowed).
+
+Adding a backend is one subclass of :class:`Model` that defines ``_inverse_dynamics`` and
+``_mass_matrix`` on batches (and overrides any other ``_method`` it computes faster), plus one
+entry in :data:`BACKENDS`.
+
+A mass matrix that is singular to round-off (a massless or inertia-free wrist) makes forward
+dynamics undefined: every backend raises :class:`SingularMassMatrixError` naming the robot and the
+state instead of returning huge accelerations.
+"""
+from __future__ import annotations
+
+import operator
+
+import numpy as np
+
+from . import reference
+from .kinematics import as_batch, com_positions, packed
+
+try:  # the compiled path is optional (extra "fast")
+    from . import dynamics_fast as _fast
+except ImportError:  # pragma: no cover - exercised only without numba
+    _fast = None
+
+__all__ = ["Model", "NumpyModel", "NumbaModel", "GeneratedModel", "BACKENDS", "compile", "model_for",
+           "default_backend", "SingularMassMatrixError", "SINGULAR_PIVOT_RTOL"]
+
+#: Relative pivot tolerance of the Cholesky factorisation: ``M`` counts as singular when a pivot
+#: ``d_j <= SINGULAR_PIVOT_RTOL * max_k M_kk``, i.e. fewer than 3 of the 16 digits survive.
+SINGULAR_PIVOT_RTOL = 1e-13
+
+
+class SingularMassMatrixError(np.linalg.LinAlgError):
+    """The mass matrix of a state is singular (to round-off): forward dynamics is undefined there."""
+
+
+_F64 = np.dtype(np.float64)
+_ROW = operator.itemgetter(None)  # a -> a[None]: one state as a batch of one, a view
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+
+
+class Model:
+    """The dynamics of one robot behind one backend (module docstring).
+
+    Attributes
+    ----------
+    robot : Robot
+    n : int
+        Number of joints.
+    backend : str
+        The backend's name.
+    gravity : ndarray (3,)
+        The robot's gravity [m/s^2], read-only.
+    packed : kinematics.Packed
+        The robot's packed parameter arrays.
+    """
+
+    backend = "abstract"
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.n = robot.n
+        self.packed = packed(robot)
+        self.gravity = self.packed.gravity
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} of {self.robot.name!r}, {self.n} joints, backend {self.backend!r}>"
+
+    # ------------------------------------------------------------------ shapes and arguments
+
+    def _states(self, *arrays, names):
+        """Broadcast q-like arrays to a common (N, n) float batch; return them and the single flag."""
+        n = self.n
+        shape = (n,)
+        for a in arrays:  # fast path (single calls): every argument one float64 state of shape (n,)
+            if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
+                break
+        else:
+            return list(map(_ROW, arrays)), True
+        out, singles = [], []
+        for a, name in zip(arrays, names):
+            b, s = as_batch(a, n, name)
+            out.append(b)
+            singles.append(s)
+        N = max(b.shape[0] for b in out)
+        for b, name in zip(out, names):
+            if b.shape[0] not in (1, N):
+                raise ValueError(f"{name} has {b.shape[0]} states but another argument has {N}")
+        out = [b if b.shape[0] == N else np.broadcast_to(b, (N, n)) for b in out]
+        return out, all(singles)
+
+    def _g(self, gravity):
+        if gravity is None:
+            return self.gravity
+        g = np.asarray(gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"gravity must be a finite 3-vector [m/s^2]; got {gravity!r}")
+        return g
+
+    # ------------------------------------------------------------------ what a backend provides
+    # Every hook takes float batches (N, n) and a gravity 3-vector and returns batches.
+
+    def _inverse_dynamics(self, q, qd, qdd, g):
+        raise NotImplementedError
+
+    def _mass_matrix(self, q):
+        raise NotImplementedError
+
+    def _gravity_vector(self, q, g):
+        z = np.zeros_like(q)
+        return self._inverse_dynamics(q, z, z, g)
+
+    def _coriolis_vector(self, q, qd):
+        return self._inverse_dynamics(q, qd, np.zeros_like(q), _ZERO3)
+
+    def _coriolis_matrix(self, q, qd):
+        return reference.christoffel_coriolis(self._mass_matrix_derivatives(q), qd)
+
+    def _mass_matrix_derivatives(self, q):
+        return reference.mass_matrix_derivatives(self.packed, q)
+
+    def _forward_dynamics(self, q, qd, tau, g):
+        """``(qdd, bad)``: accelerations and the first sample with a singular M (-1: none)."""
+        h = self._inverse_dynamics(q, qd, np.zeros_like(q), g)
+        return cholesky_solve(self._mass_matrix(q), tau - h)
+
+    def _kinetic_energy(self, q, qd):
+        return 0.5 * np.einsum("Si,Sij,Sj->S", qd, self._mass_matrix(q), qd)
+
+    def _potential_energy(self, q, g):
+        c = com_positions(self.robot, q)
+        return -np.einsum("i,Sij,j->S", self.packed.mass, c, g)
+
+    # ------------------------------------------------------------------ the public methods
+
+    def inverse_dynamics(self, q, qd, qdd, gravity=None):
+        """Joint torques ``tau = M(q) qdd + C(q, qd) qd + g(q)`` [N m] (Hoifodt 2011 eq 3.24-3.38).
+
+        q, qd, qdd: joint angles [rad], rates [rad/s], accelerations [rad/s^2], ``(n,)`` or ``(N, n)``.
+        """
+        (qb, qdb, qddb), single = self._states(q, qd, qdd, names=("q", "qd", "qdd"))
+        tau = self._inverse_dynamics(qb, qdb, qddb, self._g(gravity))
+        return tau[0] if single else tau
+
+    def mass_matrix(self, q):
+        """Joint-space inertia matrix ``M(q)`` [kg m^2], symmetric positive definite, ``(n, n)`` or ``(N, n, n)``."""
+        qb, single = as_batch(q, self.n)
+        M = self._mass_matrix(qb)
+        return M[0] if single else M
+
+    def gravity_vector(self, q, gravity=None):
+        """Gravity torques ``g(q) = dP/dq`` [N m]: the torques that hold the arm at rest at ``q``."""
+        qb, single = as_batch(q, self.n)
+        G = self._gravity_vector(qb, self._g(gravity))
+        return G[0] if single else G
+
+    def coriolis_vector(self, q, qd):
+        """Coriolis and centrifugal torques ``C(q, qd) qd`` [N m]: inverse dynamics at ``qdd = 0``, no gravity."""
+        (qb, qdb), single = self._states(q, qd, names=("q", "qd"))
+        h = self._coriolis_vector(qb, qdb)
+        return h[0] if single else h
+
+    def coriolis_matrix(self, q, qd):
+        """Coriolis matrix ``C(q, qd)`` [N m s] from the Christoffel symbols of ``M``.
+
+        ``C_ij = sum_k c_ijk qd_k``, ``c_ijk = 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i)``: the choice
+        for which ``Mdot - 2C`` is skew-symmetric (Spong et al. 2006 eq 7.48-7.52; Son 1993 eq 3.29).
+        """
+        (qb, qdb), single = self._states(q, qd, names=("q", "qd"))
+        C = self._coriolis_matrix(qb, qdb)
+        return C[0] if single else C
+
+    def mass_matrix_derivatives(self, q):
+        """``dM/dq_k`` for every k [kg m^2/rad], entry ``[..., k, i, j]``, exact to round-off (complex steps)."""
+        qb, single = as_batch(q, self.n)
+        dM = self._mass_matrix_derivatives(qb)
+        return dM[0] if single else dM
+
+    def forward_dynamics(self, q, qd, tau, gravity=None):
+        """Joint accelerations ``qdd = M(q)^-1 (tau - C(q, qd) qd - g(q))`` [rad/s^2] by Cholesky.
+
+        Raises
+        ------
+        SingularMassMatrixError
+            When ``M`` of some state is singular to round-off (:data:`SINGULAR_PIVOT_RTOL`); the message
+            names the robot, the state and its index in the batch.
+        """
+        (qb, qdb, taub), single = self._states(q, qd, tau, names=("q", "qd", "tau"))
+        qdd, bad = self._forward_dynamics(qb, qdb, taub, self._g(gravity))
+        if bad >= 0:
+            where = "" if single else f" (sample {bad} of {qb.shape[0]})"
+            raise SingularMassMatrixError(
+                f"{self.robot.name}: the mass matrix is singular at q = {qb[bad].tolist()} rad{where}, so "
+                f"forward dynamics is undefined there (a link without mass or inertia at the end of the arm, "
+                f"or a non-finite state); backend {self.backend!r}")
+        return qdd[0] if single else qdd
+
+    def kinetic_energy(self, q, qd):
+        """Kinetic energy ``K = 1/2 qd' M(q) qd`` [J] (Hoifodt 2011 eq 6.31), ``()`` or ``(N,)``."""
+        (qb, qdb), single = self._states(q, qd, names=("q", "qd"))
+        K = self._kinetic_energy(qb, qdb)
+        return K[0] if single else K
+
+    def potential_energy(self, q, gravity=None):
+        """Potential energy ``P = -sum_i m_i gravity . c_i(q)`` [J], zero at the base-frame origin.
+
+        With gravity ``(0, 0, -g)`` this is Hoifodt's ``sum m_i g h_ci`` (eq 6.32), ``h_ci`` the height of
+        link i's centre of mass above the base frame.
+        """
+        qb, single = as_batch(q, self.n)
+        P = self._potential_energy(qb, self._g(gravity))
+        return P[0] if single else P
+
+    def total_energy(self, q, qd, gravity=None):
+        """Total mechanical energy ``K + P`` [J]; constant along a zero-torque run."""
+        return self.kinetic_energy(q, qd) + self.potential_energy(q, gravity)
+
+
+def cholesky_solve(M, b, rtol=SINGULAR_PIVOT_RTOL):
+    """Solve ``M x = b`` for batches M (N, n, n), b (N, n) by Cholesky; return ``(x, bad)``.
+
+    ``bad`` is the first sample whose M is singular to the relative pivot tolerance ``rtol``
+    (a pivot ``L_jj^2 <= rtol max_k M_kk``, or M not positive definite), -1 when there is none;
+    the rows of such samples are NaN.
+    """
+    N, n = b.shape
+    scale = np.max(np.diagonal(M, axis1=1, axis2=2), axis=1)
+    try:
+        L = np.linalg.cholesky(M)
+        ok = np.all(np.diagonal(L, axis1=1, axis2=2) ** 2 > rtol * scale[:, None], axis=1)
+    except np.linalg.LinAlgError:
+        L = np.zeros_like(M)
+        ok = np.zeros(N, dtype=bool)
+        for s in range(N):
+            try:
+                L[s] = np.linalg.cholesky(M[s])
+            except np.linalg.LinAlgError:
+                continue
+            ok[s] = np.all(np.diagonal(L[s]) ** 2 > rtol * scale[s])
+    ok &= np.isfinite(scale)
+    x = np.full((N, n), np.nan)
+    if ok.any():
+        Lk = L[ok]
+        y = np.linalg.solve(Lk, b[ok][..., None])
+        x[ok] = np.linalg.solve(np.swapaxes(Lk, -1, -2), y)[..., 0]
+    bad = -1 if ok.all() else int(np.argmin(ok))
+    return x, bad
+
+
+class NumpyModel(Model):
+    """The readable reference backend (:mod:`course_lib.reference`)."""
+
+    backend = "numpy"
+
+    def _inverse_dynamics(self, q, qd, qdd, g):
+        return reference.rnea(self.packed, q, qd, qdd, g)
+
+    def _mass_matrix(self, q):
+        return reference.mass_matrix(self.packed, q)
+
+    def _kinetic_energy(self, q, qd):  # link by link (eq 6.30): a route independent of M
+        return reference.kinetic_energy(self.packed, q, qd)
+
+
+class NumbaModel(Model):
+    """Compiled kernels (:mod:`course_lib.dynamics_fast`) on a parameter table owned by the model."""
+
+    backend = "numba"
+
+    def __init__(self, robot):
+        if _fast is None:
+            raise RuntimeError("backend 'numba' needs numba: install the extra course_lib[fast]")
+        super().__init__(robot)
+        self.params = _fast.kernel_params(self.packed)
+
+    def _inverse_dynamics(self, q, qd, qdd, g):
+        return _fast.rnea(self.params, q, qd, qdd, g)
+
+    def _mass_matrix(self, q):
+        return _fast.crba(self.params, q)
+
+    def _forward_dynamics(self, q, qd, tau, g):
+        return _fast.forward_dynamics(self.params, q, qd, tau, g, SINGULAR_PIVOT_RTOL)
+
+
+#: The functions every generated module defines (:mod:`course_lib.codegen`).
+GENERATED_FUNCTIONS = ("inverse_dynamics", "mass_matrix", "coriolis_matrix", "coriolis_vector", "gravity_vector",
+                       "forward_dynamics", "kinetic_energy", "potential_energy")
+
+
+class GeneratedModel(Model):
+    """A generated standalone module for this robot (:mod:`course_lib.codegen`).
+
+    Parameters
+    ----------
+    robot : Robot
+    module : module, optional
+        A module written by ``python -m course_lib derive`` for exactly this robot (its
+        ``ROBOT_DIGEST`` equals ``robot.digest``); default: the precomputed one of a shipped robot,
+        else one derived now (seconds for six joints by Newton-Euler).
+    method : {"newton-euler", "lagrange"}
+        The derivation route when the module is found or derived here.
+    """
+
+    backend = "generated"
+
+    def __init__(self, robot, module=None, method="newton-euler"):
+        super().__init__(robot)
+        if module is None:
+            from . import codegen  # deriving needs sympy: only when asked for
+            module = codegen.module_for(robot, method)
+        missing = [f for f in GENERATED_FUNCTIONS if not callable(getattr(module, f, None))]
+        name = getattr(module, "__name__", repr(module))
+        if missing:
+            raise ValueError(f"generated module {name} lacks {missing}: regenerate it with "
+                             f"python -m course_lib derive")
+        digest = getattr(module, "ROBOT_DIGEST", None)
+        if digest != robot.digest:
+            raise ValueError(f"generated module {name} (for {getattr(module, 'ROBOT_NAME', '?')!r}) was not derived "
+                             f"for robot {robot.name!r}: ROBOT_DIGEST {digest!r} != robot.digest {robot.digest!r}")
+        self.module = module
+        self.method = getattr(module, "METHOD", method)
+
+    def _check_gravity(self, g, what):
+        if g is self.gravity or np.array_equal(g, self.gravity):
+            return True
+        if not np.any(g):
+            return False
+        raise ValueError(f"{what}: the generated module of {self.robot.name!r} has gravity "
+                         f"{self.gravity.tolist()} m/s^2 built in; got {np.asarray(g).tolist()} (only the "
+                         "robot's gravity or zero can be used; compile a robot.with_gravity(...) instead)")
+
+    def _inverse_dynamics(self, q, qd, qdd, g):
+        tau = self.module.inverse_dynamics(q, qd, qdd)
+        if not self._check_gravity(g, "inverse_dynamics"):
+            tau = tau - self.module.gravity_vector(q)
+        return tau
+
+    def _mass_matrix(self, q):
+        return self.module.mass_matrix(q)
+
+    def _gravity_vector(self, q, g):
+        G = self.module.gravity_vector(q)
+        return G if self._check_gravity(g, "gravity_vector") else np.zeros_like(G)
+
+    def _coriolis_vector(self, q, qd):
+        return self.module.coriolis_vector(q, qd)
+
+    def _coriolis_matrix(self, q, qd):
+        return self.module.coriolis_matrix(q, qd)
+
+    def _forward_dynamics(self, q, qd, tau, g):
+        if self._check_gravity(g, "forward_dynamics"):
+            h = self.module.inverse_dynamics(q, qd, np.zeros_like(q))
+        else:
+            h = self.module.coriolis_vector(q, qd)
+        return cholesky_solve(self.module.mass_matrix(q), tau - h)
+
+    def _kinetic_energy(self, q, qd):
+        return self.module.kinetic_energy(q, qd)
+
+    def _potential_energy(self, q, g):
+        P = self.module.potential_energy(q)
+        return P if self._check_gravity(g, "potential_energy") else np.zeros_like(P)
+
+
+#: Backend name -> model class.
+BACKENDS = {"numpy": NumpyModel, "numba": NumbaModel, "generated": GeneratedModel}
+
+
+def default_backend() -> str:
+    """``"numba"`` when numba is importable, else ``"numpy"``."""
+    return "numba" if _fast is not None else "numpy"
+
+
+def compile(robot, backend=None, **options) -> Model:
+    """The model of a robot on one backend (module docstring).
+
+    Parameters
+    ----------
+    robot : Robot or Model
+        A model is returned as it is when ``backend`` is None or its own.
+    backend : {"numpy", "numba", "generated"}, optional
+        Default :func:`default_backend`.
+    **options
+        Passed to the backend's class (``module=``, ``method=`` of :class:`GeneratedModel`).
+
+    Examples
+    --------
+    >>> from course_lib import load_robot
+    >>> model = compile(load_robot("planar_2r"), backend="numpy")
+    >>> print(np.round(model.inverse_dynamics([0, 0], [0, 0], [0, 0]), 4))
+    [19.62  4.905]
+    """
+    if isinstance(robot, Model):
+        if backend is None or backend == robot.backend:
+            return robot
+        robot = robot.robot
+    backend = default_backend() if backend is None else backend
+    cls = BACKENDS.get(backend)
+    if cls is None:
+        raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+    return cls(robot, **options)
+
+
+def model_for(robot_or_model, backend=None) -> Model:
+    """The model of a robot on a backend, compiled once and kept in ``robot.memo`` (a model: itself).
+
+    What :mod:`course_lib.dynamics`, :mod:`course_lib.simulate` and the controllers use, so that a
+    robot handed to them is compiled once, not at every call.
+    """
+    if isinstance(robot_or_model, Model):
+        if backend is None or backend == robot_or_model.backend:
+            return robot_or_model
+        robot_or_model = robot_or_model.robot
+    backend = default_backend() if backend is None else backend
+    models = robot_or_model.memo.setdefault("models", {})
+    model = models.get(backend)
+    if model is None:
+        model = models[backend] = compile(robot_or_model, backend)
+    return model

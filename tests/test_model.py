@@ -1,0 +1,309 @@
+"""The model object: every backend against the numpy reference through one parametrised suite.
+
+Robots: the three robot files and seeded random arms of both DH conventions with full physical
+inertias, random DH parameters and nonzero theta offsets (``pinocchio_ref.random_robot``).  The
+generated backend derives a module for the robots that have no precomputed one (a few seconds for
+the small random arms; the 6- and 7-joint random arms are slow tests).  Errors are relative to the
+norm of the result.  Independent routes (Pinocchio, invariants) are in ``test_dynamics.py``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import course_lib
+from course_lib import dynamics as D
+from course_lib import dynamics_fast as F
+from course_lib import load_robot
+from course_lib.kinematics import packed
+from course_lib.model import (BACKENDS, GENERATED_FUNCTIONS, GeneratedModel, Model, NumpyModel,
+                              SingularMassMatrixError, compile, model_for)
+from pinocchio_ref import random_robot
+
+RTOL = 1e-10
+
+ROBOTS = {
+    "planar_2r": lambda: load_robot("planar_2r"),
+    "puma600": lambda: load_robot("puma600"),
+    "irb140": lambda: load_robot("irb140"),
+    "random_std_3": lambda: random_robot(seed=13, n=3, convention="standard"),
+    "random_mod_4": lambda: random_robot(seed=15, n=4, convention="modified"),
+    "random_std_6": lambda: random_robot(seed=11, n=6, convention="standard"),
+    "random_mod_7": lambda: random_robot(seed=14, n=7, convention="modified"),
+}
+#: Robots whose generated module must be derived during the test (no precomputed one): slow.
+SLOW_GENERATED = {"random_std_6", "random_mod_7"}
+OTHER_BACKENDS = [b for b in BACKENDS if b != "numpy"]
+
+_robots: dict = {}
+
+
+def get_robot(name):
+    if name not in _robots:
+        _robots[name] = ROBOTS[name]()
+    return _robots[name]
+
+
+def _cases():
+    for backend in OTHER_BACKENDS:
+        for name in ROBOTS:
+            marks = [pytest.mark.slow] if backend == "generated" and name in SLOW_GENERATED else []
+            yield pytest.param((backend, name), id=f"{backend}-{name}", marks=marks)
+
+
+@pytest.fixture(scope="module", params=list(_cases()))
+def pair(request):
+    """(model under test, numpy reference model) of one robot."""
+    backend, name = request.param
+    robot = get_robot(name)
+    return compile(robot, backend), compile(robot, "numpy")
+
+
+def rel(a, b):
+    """Relative difference ``|a - b| / |b|`` (Frobenius norms over all entries)."""
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape, (a.shape, b.shape)
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def states(n, seed, N=None):
+    """Seeded q [rad], qd [rad/s], qdd [rad/s^2], tau [N m] of shape (n,) or (N, n)."""
+    rng = np.random.default_rng(seed)
+    shape = (n,) if N is None else (N, n)
+    q = rng.uniform(-np.pi, np.pi, size=shape)
+    qd = rng.normal(scale=2.0, size=shape)
+    qdd = rng.normal(scale=3.0, size=shape)
+    tau = rng.normal(scale=20.0, size=shape)
+    return q, qd, qdd, tau
+
+
+def calls(q, qd, qdd, tau):
+    return [("inverse_dynamics", (q, qd, qdd)), ("mass_matrix", (q,)), ("coriolis_matrix", (q, qd)),
+            ("coriolis_vector", (q, qd)), ("gravity_vector", (q,)), ("forward_dynamics", (q, qd, tau)),
+            ("kinetic_energy", (q, qd)), ("potential_energy", (q,)), ("total_energy", (q, qd)),
+            ("mass_matrix_derivatives", (q,))]
+
+
+# ----------------------------------------------------------------------------------------------
+# every backend against the reference
+# ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("N", [None, 20])
+def test_matches_reference(pair, N):
+    model, ref = pair
+    q, qd, qdd, tau = states(model.n, seed=model.n * 100 + (N or 1), N=N)
+    for name, args in calls(q, qd, qdd, tau):
+        got, want = getattr(model, name)(*args), getattr(ref, name)(*args)
+        assert np.shape(got) == np.shape(want), name
+        assert rel(got, want) < RTOL, name
+
+
+def test_single_states_equal_rows_of_a_batch(pair):
+    model, _ = pair
+    q, qd, qdd, tau = states(model.n, seed=5, N=3)
+    for name, args in calls(q, qd, qdd, tau):
+        batch = getattr(model, name)(*args)
+        for k in range(3):
+            assert rel(getattr(model, name)(*(a[k] for a in args)), batch[k]) < 1e-14, name
+
+
+def test_broadcast_single_q_against_batch(pair):
+    model, ref = pair
+    q = states(model.n, seed=7)[0]
+    _, qd, qdd, tau = states(model.n, seed=8, N=10)
+    for name, args in [("inverse_dynamics", (q, qd, qdd)), ("forward_dynamics", (q, qd, tau)),
+                       ("kinetic_energy", (q, qd)), ("coriolis_vector", (q, qd)), ("coriolis_matrix", (q, qd))]:
+        got = getattr(model, name)(*args)
+        assert got.shape[0] == 10
+        assert rel(got, getattr(ref, name)(*args)) < RTOL, name
+
+
+def test_gravity_argument(pair):
+    """The gravity argument is used (zero gravity removes g(q) and P(q)); another gravity than the
+    robot's: every backend but the generated one follows it, the generated one refuses."""
+    model, ref = pair
+    q, qd, qdd, tau = states(model.n, seed=15)
+    z = np.zeros(3)
+    assert rel(model.inverse_dynamics(q, qd, qdd, z), ref.inverse_dynamics(q, qd, qdd) - ref.gravity_vector(q)) < RTOL
+    assert np.allclose(model.gravity_vector(q, z), 0.0, atol=1e-12)
+    assert model.potential_energy(q, z) == 0.0
+    assert rel(model.total_energy(q, qd, z), ref.kinetic_energy(q, qd)) < RTOL
+    assert rel(model.forward_dynamics(q, qd, tau, z), ref.forward_dynamics(q, qd, tau, z)) < RTOL
+    g = np.array([1.0, -2.0, 3.5])
+    if model.backend == "generated":
+        for name, args in [("inverse_dynamics", (q, qd, qdd, g)), ("gravity_vector", (q, g)),
+                           ("potential_energy", (q, g)), ("forward_dynamics", (q, qd, tau, g))]:
+            with pytest.raises(ValueError, match="gravity .* built in"):
+                getattr(model, name)(*args)
+    else:
+        assert rel(model.inverse_dynamics(q, qd, qdd, g), ref.inverse_dynamics(q, qd, qdd, g)) < RTOL
+        assert rel(model.potential_energy(q, g), ref.potential_energy(q, g)) < RTOL
+        assert rel(model.total_energy(q, qd, g), ref.total_energy(q, qd, g)) < RTOL
+        assert not np.isclose(model.potential_energy(q, g), model.potential_energy(q))
+
+
+def test_non_contiguous_and_non_float_inputs(pair):
+    model, ref = pair
+    q, qd, qdd, tau = states(model.n, seed=22, N=6)
+    expect = ref.inverse_dynamics(q, qd, qdd)
+    big = np.zeros((12, 2 * model.n))
+    big[::2, ::2] = qd
+    strided = big[::2, ::2]                  # non-contiguous view
+    ro = qdd.copy()
+    ro.setflags(write=False)                 # read-only input
+    assert not strided.flags.c_contiguous
+    assert rel(model.inverse_dynamics(np.asfortranarray(q), strided, ro), expect) < RTOL
+    qi = np.arange(model.n)                  # integers and lists are accepted as floats
+    assert rel(model.inverse_dynamics(qi, list(qd[0]), qdd[0]),
+               ref.inverse_dynamics(qi.astype(float), qd[0], qdd[0])) < RTOL
+
+
+def test_shape_errors(pair):
+    model, _ = pair
+    n = model.n
+    with pytest.raises(ValueError, match=rf"qd must have shape \({n},\) or \(N, {n}\); got shape \({n - 1},\)"):
+        model.inverse_dynamics(np.zeros(n), np.zeros(n - 1), np.zeros(n))
+    with pytest.raises(ValueError, match="qdd has 3 states but another argument has 4"):
+        model.inverse_dynamics(np.zeros((4, n)), np.zeros(n), np.zeros((3, n)))
+    with pytest.raises(ValueError, match="gravity must be a finite 3-vector"):
+        model.gravity_vector(np.zeros(n), [0.0, np.nan, 1.0])
+
+
+# ----------------------------------------------------------------------------------------------
+# singular mass matrices: one clear error in every backend
+# ----------------------------------------------------------------------------------------------
+
+def _inertia_free_wrist(seed=31):
+    """A 4-joint arm whose last link is a point mass on its own joint axis (standard DH: frame 3's z):
+    M is singular in exact arithmetic and only round-off keeps its last pivot off zero, like the zero
+    wrist inertias of the UR5 in Corke's toolbox."""
+    base = random_robot(seed=seed, n=4, convention="standard")
+    last = dataclasses.replace(base.links[-1], a=0.0, alpha=0.0, theta=0.0, d=0.1, com=(0.0, 0.0, -0.05),
+                               inertia=((0.0, 0.0, 0.0),) * 3)
+    return base.replace(links=base.links[:-1] + (last,), name="inertia-free wrist")
+
+
+def _massless_tail(seed=31):
+    base = random_robot(seed=seed, n=4, convention="standard")
+    massless = dataclasses.replace(base.links[-1], mass=0.0, com=(0.0, 0.0, 0.0), inertia=((0.0, 0.0, 0.0),) * 3)
+    return base.replace(links=base.links[:-1] + (massless,), name="massless tail")
+
+
+@pytest.mark.parametrize("backend", list(BACKENDS))
+@pytest.mark.parametrize("make", [_inertia_free_wrist, _massless_tail])
+def test_singular_mass_matrix_raises_naming_robot_and_state(backend, make):
+    robot = make()
+    model = compile(robot, backend)
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-np.pi, np.pi, (5, 4))
+    with pytest.raises(SingularMassMatrixError, match=rf"{robot.name}: the mass matrix is singular at q = "
+                                                       rf"\[.*\] rad \(sample 0 of 5\)"):
+        model.forward_dynamics(q, np.zeros(4), np.ones(4))
+    with pytest.raises(SingularMassMatrixError, match=rf"{robot.name}.*singular at q = \[{float(q[2, 0])!r}, "):
+        model.forward_dynamics(q[2], np.zeros(4), np.ones(4))
+    # every state, not only those where round-off happens to leave the last pivot <= 0 (about half
+    # of them in the base-frame composite-rigid-body M of the compiled backend)
+    for qk in rng.uniform(-np.pi, np.pi, (40, 4)):
+        with pytest.raises(SingularMassMatrixError):
+            model.forward_dynamics(qk, np.zeros(4), np.ones(4))
+    assert issubclass(SingularMassMatrixError, ValueError)
+
+
+@pytest.mark.parametrize("backend", list(BACKENDS))
+def test_singular_state_in_the_middle_of_a_batch_is_named(backend):
+    robot = get_robot("random_mod_4")
+    qs = np.zeros((5, 4))
+    qs[3, 1] = np.nan
+    with pytest.raises(SingularMassMatrixError, match=r"sample 3 of 5"):
+        compile(robot, backend).forward_dynamics(qs, np.zeros(4), np.zeros(4))
+
+
+def test_light_but_regular_wrist_is_not_singular():
+    """The pivot tolerance leaves a physical light wrist alone: the IRB 140's smallest pivot."""
+    robot = load_robot("irb140")
+    M = compile(robot, "numpy").mass_matrix(states(6, seed=3, N=200)[0])
+    L = np.linalg.cholesky(M)
+    ratio = np.min(np.diagonal(L, axis1=1, axis2=2) ** 2 / np.max(np.diagonal(M, axis1=1, axis2=2), axis=1)[:, None])
+    assert ratio > 1e3 * course_lib.model.SINGULAR_PIVOT_RTOL
+
+
+# ----------------------------------------------------------------------------------------------
+# the model object itself
+# ----------------------------------------------------------------------------------------------
+
+def test_compile_and_model_for():
+    robot = load_robot("planar_2r")
+    m = course_lib.compile(robot, backend="numpy")
+    assert isinstance(m, NumpyModel) and isinstance(m, Model) and m.robot is robot and m.n == 2
+    assert compile(m) is m and compile(m, "numpy") is m
+    assert compile(m, "generated").backend == "generated"
+    assert model_for(robot, "numpy") is model_for(robot, "numpy")        # kept with the robot
+    assert model_for(m) is m
+    assert "planar" in repr(m) and "numpy" in repr(m)
+    with pytest.raises(ValueError, match=r"backend must be one of \['generated', 'numba', 'numpy'\], got 'jax'"):
+        compile(robot, "jax")
+
+
+def test_functional_api_is_the_model():
+    robot = get_robot("random_std_3")
+    q, qd, qdd, tau = states(3, seed=2)
+    for backend in BACKENDS:
+        m = compile(robot, backend)
+        assert np.array_equal(D.inverse_dynamics(robot, q, qd, qdd, impl=backend), m.inverse_dynamics(q, qd, qdd))
+        assert np.array_equal(D.coriolis_matrix(robot, q, qd, impl=backend), m.coriolis_matrix(q, qd))
+        assert np.array_equal(D.inverse_dynamics(m, q, qd, qdd), m.inverse_dynamics(q, qd, qdd))
+
+
+def test_model_owns_its_parameters():
+    """Packed arrays and the kernel table are built once per robot, read-only, and never repacked."""
+    r1 = random_robot(seed=41, n=5, convention="standard")
+    r2 = r1.with_payload(1.0)
+    assert packed(r1) is packed(r1) and packed(r2) is not packed(r1)
+    assert not packed(r1).mass.flags.writeable
+    m = compile(r1, "numba")
+    p1 = m.params
+    assert p1.shape == (5, 43) and p1.flags.c_contiguous and not p1.flags.writeable
+    assert np.array_equal(p1[:, 30], packed(r1).mass)
+    assert not np.array_equal(p1, compile(r2, "numba").params)
+    assert "packed" not in {f.name for f in dataclasses.fields(r1)}       # the data layer packs nothing
+
+
+def test_robot_memo_is_not_data():
+    robot = load_robot("planar_2r")
+    model_for(robot, "numpy")
+    copy = pickle.loads(pickle.dumps(robot))
+    assert copy == robot and copy.memo == {} and robot.memo
+    assert robot.replace(name="other").memo == {}
+
+
+def test_generated_module_must_be_for_this_robot():
+    robot = load_robot("planar_2r")
+    module = compile(robot, "generated").module
+    assert all(callable(getattr(module, f)) for f in GENERATED_FUNCTIONS)
+    heavier = robot.with_payload(0.5, name=robot.name)                # same name, other numbers
+    with pytest.raises(ValueError, match="was not derived for robot"):
+        GeneratedModel(heavier, module=module)
+    assert compile(heavier, "generated").module is not module         # derives its own
+
+
+def test_import_does_not_compile():
+    code = ("import course_lib; from course_lib import dynamics_fast as F; "
+            "print(sum(len(k.signatures) for k in (F._rnea_kernel, F._crba_kernel, F._fd_kernel)))")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=True,
+                         env={"PYTHONPATH": str(root), "PATH": ""})
+    assert out.stdout.strip() == "0"
+
+
+def test_kernel_table_layout():
+    robot = get_robot("random_mod_4")
+    prm = F.kernel_params(packed(robot))
+    P = packed(robot)
+    assert np.array_equal(prm[:, 0:9].reshape(4, 3, 3), P.R_pre)
+    assert np.array_equal(prm[:, 34:43].reshape(4, 3, 3), P.inertia)
