@@ -32,7 +32,7 @@ Examples
 >>> from course_lib import load_robot
 >>> from course_lib.simulate import simulate
 >>> robot = load_robot("planar_2r")
->>> pd = PDGravityCompensation(robot, Kp=[40.0, 30.0], Kd=[15.0, 10.0], q_ref=[0.3, -0.4])
+>>> pd = PDGravityCompensation(robot, Kp=[40.0, 30.0], Kd=[15.0, 10.0], reference=[0.3, -0.4])
 >>> res = simulate(robot, [0.0, 0.0], [0.0, 0.0], 6.0, torque=pd)
 >>> print(np.round(res.q[-1], 4))
 [ 0.3 -0.4]
@@ -45,6 +45,7 @@ import numpy as np
 import scipy.optimize as _opt
 
 from . import dynamics as _dyn
+from .model import model_for
 from .trajectories import Constant, as_trajectory
 
 __all__ = ["PDGravityCompensation", "ComputedTorque", "gain_matrix", "closed_loop_jacobian",
@@ -141,8 +142,9 @@ class PDGravityCompensation(_StaticController):
     Kp, Kd : float, array_like (n,) or (n, n)
         Gains [N m/rad], [N m s/rad], symmetric positive definite
         (Hoifodt's (6.59)-(6.60): ``diag(50, 50, 50, 50, 50, 60)``, ``diag(20, 20, 20, 20, 20, 22)``).
-    q_ref : array_like (n,) or Trajectory
-        Set point [rad] (or a reference whose ``q`` and ``qd`` are used).
+    reference : array_like (n,) or Trajectory
+        Set point [rad] (or a reference whose ``q`` and ``qd`` are used); the same argument as
+        :class:`ComputedTorque`'s (``q_ref=`` is accepted as its old name).
     gravity_compensation : bool
         Add ``g_model(q)`` (default); without it the arm settles with a steady-state error.
     dt : float, optional
@@ -151,22 +153,27 @@ class PDGravityCompensation(_StaticController):
         Override the stiffness flag; default: ``True`` when the fastest eigenvalue of
         :meth:`linearization` at ``q_ref`` exceeds :data:`STIFFNESS_THRESHOLD`.
     impl : str, optional
-        Dynamics implementation (``"numba"``, ``"numpy"`` or None = default).
+        Backend of the model when ``robot`` is a robot (``"numba"``, ``"numpy"``, ``"generated"`` or
+        None = default).
     """
 
-    def __init__(self, robot, Kp, Kd, q_ref, *, gravity_compensation=True, dt=None, stiff=None, impl=None):
-        n = robot.n
-        self.robot = robot
+    def __init__(self, robot, Kp, Kd, reference=None, *, gravity_compensation=True, dt=None, stiff=None,
+                 impl=None, q_ref=None):
+        if (reference is None) == (q_ref is None):
+            raise ValueError("PDGravityCompensation needs the reference (set point or trajectory), given once")
+        self.model = model_for(robot, impl)
+        self.robot = self.model.robot
+        n = self.model.n
         self.Kp = gain_matrix(Kp, n, "Kp")
         self.Kd = gain_matrix(Kd, n, "Kd")
-        self.reference = as_trajectory(q_ref, n, "q_ref")
+        self.reference = as_trajectory(q_ref if reference is None else reference, n, "reference")
         self._const = self.reference.q_ref if isinstance(self.reference, Constant) else None
         self.gravity_compensation = bool(gravity_compensation)
         self.dt = _sample_period(dt)
-        self.impl = impl
+        self.impl = self.model.backend
         if stiff is None:
             q_eq = self.reference.evaluate(0.0)[0]
-            lam = np.linalg.eigvals(pd_equilibrium_jacobian(robot, self.Kp, self.Kd, q_eq))
+            lam = np.linalg.eigvals(pd_equilibrium_jacobian(self.model, self.Kp, self.Kd, q_eq))
             stiff = bool(np.max(np.abs(lam)) > STIFFNESS_THRESHOLD) and self.dt is None
         self.stiff = bool(stiff)
 
@@ -185,7 +192,7 @@ class PDGravityCompensation(_StaticController):
         """Torque [N m], shape (n,): PD part plus ``g_model(q)`` when compensating."""
         tau = self.pd_torque(t, q, qd)
         if self.gravity_compensation:
-            tau = tau + _dyn.gravity_vector(self.robot, q, impl=self.impl)
+            tau = tau + self.model.gravity_vector(q)
         return tau
 
     def lyapunov(self, q, qd, robot=None, t=0.0):
@@ -199,7 +206,7 @@ class PDGravityCompensation(_StaticController):
         t : float or array_like (N,)
             Time(s) of the reference.
         """
-        robot = self.robot if robot is None else robot
+        robot = self.model if robot is None else robot
         q = np.asarray(q, dtype=float)
         e = q - self.reference.evaluate(t)[0]
         return _dyn.kinetic_energy(robot, q, qd) + 0.5 * np.einsum("...i,ij,...j->...", e, self.Kp, e)
@@ -211,7 +218,7 @@ class PDGravityCompensation(_StaticController):
 
     def linearization(self, plant=None, q_eq=None):
         """``A = [[0, I], [-M^-1 Kp, -M^-1 Kd]]`` at the equilibrium (see :func:`pd_equilibrium_jacobian`)."""
-        plant = self.robot if plant is None else plant
+        plant = self.model if plant is None else plant
         q_eq = self.reference.evaluate(0.0)[0] if q_eq is None else q_eq
         return pd_equilibrium_jacobian(plant, self.Kp, self.Kd, q_eq)
 
@@ -223,13 +230,13 @@ class PDGravityCompensation(_StaticController):
         steady-state error [rad].  Solved by :func:`scipy.optimize.fsolve` from
         ``q_guess`` (default ``q_ref``); raises ``RuntimeError`` if it fails.
         """
-        plant = self.robot if plant is None else plant
+        plant = self.model if plant is None else plant
         q_r = self.reference.evaluate(0.0)[0]
 
         def resid(q):
             tau = -self.Kp @ (q - q_r)
             if self.gravity_compensation:
-                tau = tau + _dyn.gravity_vector(self.robot, q)
+                tau = tau + self.model.gravity_vector(q)
             return tau - _dyn.gravity_vector(plant, q)
 
         x0 = q_r if q_guess is None else np.asarray(q_guess, dtype=float)
@@ -271,14 +278,15 @@ class ComputedTorque(_StaticController):
     """
 
     def __init__(self, robot, Kp, Kd, reference, *, dt=None, stiff=False, impl=None):
-        n = robot.n
-        self.robot = robot
+        self.model = model_for(robot, impl)
+        self.robot = self.model.robot
+        n = self.model.n
         self.Kp = gain_matrix(Kp, n, "Kp")
         self.Kd = gain_matrix(Kd, n, "Kd")
         self.reference = as_trajectory(reference, n, "reference")
         self.dt = _sample_period(dt)
         self.stiff = bool(stiff)
-        self.impl = impl
+        self.impl = self.model.backend
 
     def commanded_acceleration(self, t, q, qd):
         """``v = qdd_r + Kd (qd_r - qd) + Kp (q_r - q)`` [rad/s^2], shape (n,)."""
@@ -288,7 +296,7 @@ class ComputedTorque(_StaticController):
     def output(self, t, q, qd, state=None):
         """Torque [N m], shape (n,)."""
         v = self.commanded_acceleration(t, q, qd)
-        return _dyn.inverse_dynamics(self.robot, q, qd, v, impl=self.impl)
+        return self.model.inverse_dynamics(q, qd, v)
 
     def __repr__(self):
         return (f"ComputedTorque(robot={self.robot.name!r}, Kp diag={np.diag(self.Kp).tolist()}, "

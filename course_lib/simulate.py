@@ -70,7 +70,7 @@ from typing import Any, Optional, Protocol, runtime_checkable
 import numpy as np
 import scipy.integrate as _si
 
-from . import dynamics as _dyn
+from .model import GeneratedModel, Model, model_for
 from .integrators import (FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, midpoint_step,
                           rk4_step)
 
@@ -197,31 +197,38 @@ class SimulationResult:
 # ----------------------------------------------------------------------------------------------
 
 class _Plant:
-    """Dynamics of one robot, from ``course_lib.dynamics`` or a module without the robot argument."""
+    """The dynamics of one robot: its model (:func:`course_lib.compile`), or for the forward dynamics
+    an object ``dynamics`` with ``forward_dynamics(q, qd, tau)`` without the robot argument."""
 
     def __init__(self, robot, module=None):
-        self.robot = robot
+        if isinstance(module, Model):
+            robot, module = module, None
+        elif module is not None and hasattr(module, "ROBOT_DIGEST"):      # a generated module: checked
+            robot, module = GeneratedModel(getattr(robot, "robot", robot), module=module), None
+        self.model = model_for(robot)
+        self.robot = self.model.robot
         self.module = module
         self.last_error = None
         if module is not None and not callable(getattr(module, "forward_dynamics", None)):
-            raise ValueError(f"dynamics must provide forward_dynamics(q, qd, tau); got {module!r}")
+            raise ValueError(f"dynamics must be a model (course_lib.compile) or provide forward_dynamics(q, qd, tau); "
+                             f"got {module!r}")
 
     def forward_dynamics(self, q, qd, tau):
-        """``qdd`` [rad/s^2]; NaN where the dynamics are undefined (a non-finite input, M not positive definite).
+        """``qdd`` [rad/s^2]; NaN where the dynamics are undefined (a non-finite input, M singular).
 
         NaN lets the run stop through the finite-state check with a partial
-        result, and lets an implicit solver reject a wild trial state.
+        result (its message says why), and lets an implicit solver reject a wild trial state.
         """
         try:
             if self.module is not None:
                 return np.asarray(self.module.forward_dynamics(q, qd, tau), dtype=float)
-            return _dyn.forward_dynamics(self.robot, q, qd, tau)
+            return self.model.forward_dynamics(q, qd, tau)
         except np.linalg.LinAlgError as err:
             self.last_error = str(err)
             return np.full(np.shape(q), np.nan)
 
     def mass_matrix(self, q):
-        return _dyn.mass_matrix(self.robot, q)
+        return self.model.mass_matrix(q)
 
     def canonical_force(self, q, v):
         """``dK/dq - g(q) = Mdot(q, v) v - RNEA(q, v, 0)`` [N m], the force of the implicit midpoint rule.
@@ -231,7 +238,7 @@ class _Plant:
         difference ``[8 (f(e) - f(-e)) - (f(2e) - f(-2e))] / (12 e)`` with
         ``f(s) = M(q + s v) v`` (the recursion with ``qd = 0``, ``qdd = v``, no
         gravity) and ``e |v|_inf = 1e-3 rad``: relative error near 1e-12, five
-        batched recursions, no ``dM/dq`` tensor.  Always :mod:`course_lib.dynamics`.
+        batched recursions, no ``dM/dq`` tensor.  Always the model.
         """
         qb = np.atleast_2d(np.asarray(q, dtype=float))
         vb = np.atleast_2d(np.asarray(v, dtype=float))
@@ -241,15 +248,15 @@ class _Plant:
         steps = np.array([1.0, -1.0, 2.0, -2.0])
         qq = (qb[None] + steps[:, None, None] * e[None] * vb[None]).reshape(4 * S, n)
         vv = np.broadcast_to(vb, (4, S, n)).reshape(4 * S, n)
-        f = _dyn.inverse_dynamics(self.robot, qq, np.zeros_like(qq), vv, np.zeros(3)).reshape(4, S, n)
+        f = self.model.inverse_dynamics(qq, np.zeros_like(qq), vv, np.zeros(3)).reshape(4, S, n)
         with np.errstate(divide="ignore", invalid="ignore"):
             Mdot_v = np.where(e > 0, (8.0 * (f[0] - f[1]) - (f[2] - f[3])) / (12.0 * np.where(e > 0, e, 1.0)), 0.0)
-        h = _dyn.inverse_dynamics(self.robot, qb, vb, np.zeros_like(vb))
+        h = self.model.inverse_dynamics(qb, vb, np.zeros_like(vb))
         out = Mdot_v - h
         return out[0] if np.ndim(q) == 1 else out
 
     def energies(self, q, qd):
-        return _dyn.kinetic_energy(self.robot, q, qd), _dyn.potential_energy(self.robot, q)
+        return self.model.kinetic_energy(q, qd), self.model.potential_energy(q)
 
 
 class _TorqueShapeError(ValueError):
@@ -371,8 +378,9 @@ def _plant_changes(plant_changes, robot, t_final, default_module):
         if not (math.isfinite(ts) and last < ts < t_final):
             raise ValueError(f"plant_changes: t_switch must increase strictly inside (0, t_final = {t_final:g}) s; "
                              f"got {item[0]!r}")
-        if getattr(new, "n", None) != robot.n:
-            raise ValueError(f"plant_changes: the new robot at t = {ts:g} s must have {robot.n} joints; got {new!r}")
+        if not isinstance(new, Model) and not hasattr(new, "memo") or getattr(new, "n", None) != robot.n:
+            raise ValueError(f"plant_changes: the new plant at t = {ts:g} s must be a robot or a model with "
+                             f"{robot.n} joints; got {new!r}")
         module = item[2] if len(item) == 3 else None
         out.append((ts, _Plant(new, module)))
         last = ts
@@ -442,8 +450,9 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
 
     Parameters
     ----------
-    robot : Robot
-        The plant at ``t = 0``.
+    robot : Robot or Model
+        The plant at ``t = 0``: a model (:func:`course_lib.compile`), or a robot for its model on
+        the default backend.
     q0, qd0 : array_like (n,)
         Initial joint angles [rad] and rates [rad/s].
     t_final : float
@@ -463,17 +472,14 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     t_eval : array_like, optional
         Output times in ``[0, t_final]``, increasing; fixed-step methods also
         end a step at each of them.  Not together with ``dt`` for adaptive methods.
-    dynamics : object, optional
-        Provides ``forward_dynamics(q, qd, tau)`` (and optionally
-        ``mass_matrix(q)``, ``gravity_vector(q)``) without the robot argument,
-        e.g. a generated module; default :mod:`course_lib.dynamics` with
-        ``robot``.  Energies always come from :mod:`course_lib.dynamics`, and
-        so do ``M`` and the canonical force of ``method="midpoint"`` (its
-        explicit predictor uses ``dynamics``).
-    plant_changes : sequence of (t_switch, new_robot[, dynamics])
+    dynamics : Model or object, optional
+        Instead of passing a model as ``robot``: a model, a generated module (checked to be this
+        robot's), or any object with ``forward_dynamics(q, qd, tau)`` without the robot argument
+        (an outside library, say), used for the forward dynamics only; energies, ``M`` and the
+        canonical force of ``method="midpoint"`` then come from the robot's model.
+    plant_changes : sequence of (t_switch, new_robot_or_model[, dynamics])
         At ``t_switch`` the integration restarts from the current state with
-        the new plant (e.g. ``robot.with_payload(1.0)`` at 6 s, Son 1993 Test 2);
-        an entry without its own dynamics uses :mod:`course_lib.dynamics`.
+        the new plant (e.g. ``robot.with_payload(1.0)`` at 6 s, Son 1993 Test 2).
     energy_bound : float or (float, float), optional
         Stop when the energy leaves ``[E0 - b, E0 + b]`` (a float ``b`` [J]) or
         ``[lo, hi]`` [J]; checked after every step.
@@ -506,6 +512,8 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     >>> bool(abs(res.energy[-1] - res.energy[0]) < 1e-8)
     True
     """
+    plant0 = _Plant(robot, dynamics)
+    robot = plant0.robot
     n = robot.n
     q0 = _vector(q0, n, "q0")
     qd0 = _vector(qd0, n, "qd0")
@@ -544,7 +552,6 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
         if not lo < hi:
             raise ValueError(f"energy_bound must be a positive float [J] or a pair (lo, hi); got {energy_bound!r}")
         bound = lambda E0: (lo, hi)  # noqa: E731
-    plant0 = _Plant(robot, dynamics)
     changes = _plant_changes(plant_changes, robot, t_final, dynamics)
 
     # breakpoints: plant switches, sample instants (and t_eval for fixed-step methods)
@@ -574,6 +581,7 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     counter = [0]      # forward-dynamics evaluations, kept when a run stops early
     status, message, t_stop = 0, "reached t_final", None
     switch_times, plants = [], [(0.0, robot)]
+    models = [plant0.model]
     plant = plant0
     q, qd = q0.copy(), qd0.copy()
     held = None
@@ -588,6 +596,7 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
                 ts, plant = changes.pop(0)
                 switch_times.append(ts)
                 plants.append((ts, plant.robot))
+                models.append(plant.model)
             # sample at a?
             if sample_k < n_samples and abs(sample_times[sample_k] - a) <= 1e-12 * max(t_final, 1.0):
                 held = src._check(src.controller.output(a, q, qd, state), a)
@@ -636,11 +645,11 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
         TAU = np.array([src.continuous(t_out[i], Q[i], QD[i], None) for i in range(len(t_out))]).reshape(-1, n)
     K = np.empty(len(t_out))
     P = np.empty(len(t_out))
-    for j, (_, rob) in enumerate(plants):
+    for j, model in enumerate(models):
         rows = idx == j
         if np.any(rows):
-            K[rows] = _dyn.kinetic_energy(rob, Q[rows], QD[rows])
-            P[rows] = _dyn.potential_energy(rob, Q[rows])
+            K[rows] = model.kinetic_energy(Q[rows], QD[rows])
+            P[rows] = model.potential_energy(Q[rows])
     events = {"plant_change": np.array(switch_times), "stop": np.array([] if t_stop is None else [t_stop])}
     if status == 2:
         events["stop"] = np.array([t_stop])
@@ -780,7 +789,7 @@ def simulate_batch(robot, Q0, QD0, t_final, dt, torque=None, *, reference=None, 
 
     Parameters
     ----------
-    robot : Robot
+    robot : Robot or Model
     Q0, QD0 : array_like (N, n) or (n,)
         Initial angles [rad] and rates [rad/s]; a single row broadcasts.
     t_final, dt : float
@@ -810,7 +819,9 @@ def simulate_batch(robot, Q0, QD0, t_final, dt, torque=None, *, reference=None, 
     Every row evolves independently, so the result equals :func:`simulate`
     with ``method="rk4"`` and the same ``dt`` to round-off.
     """
-    n = robot.n
+    plant = _Plant(robot, dynamics)
+    model = plant.model
+    n = model.n
     Q0 = np.atleast_2d(np.asarray(Q0, dtype=float))
     QD0 = np.atleast_2d(np.asarray(QD0, dtype=float))
     for name, A in (("Q0", Q0), ("QD0", QD0)):
@@ -848,7 +859,6 @@ def simulate_batch(robot, Q0, QD0, t_final, dt, torque=None, *, reference=None, 
             tau_of = lambda t, Q, QD, rows: np.broadcast_to(c, Q.shape)  # noqa: E731
         else:
             raise ValueError(f"torque must be None, shape ({n},) or a function f(t, Q, QD); got shape {c.shape}")
-    plant = _Plant(robot, dynamics)
 
     Qf = np.empty((N, n))
     QDf = np.empty((N, n))
@@ -891,11 +901,11 @@ def simulate_batch(robot, Q0, QD0, t_final, dt, torque=None, *, reference=None, 
         Qf[rows] = q[:m]
         QDf[rows] = qd[:m]
     bar.close()
-    E0 = _dyn.kinetic_energy(robot, Q0, QD0) + _dyn.potential_energy(robot, Q0)
+    E0 = model.total_energy(Q0, QD0)
     finite = np.all(np.isfinite(Qf), axis=1) & np.all(np.isfinite(QDf), axis=1)
     E = np.full(N, np.nan)
     if np.any(finite):
-        E[finite] = _dyn.kinetic_energy(robot, Qf[finite], QDf[finite]) + _dyn.potential_energy(robot, Qf[finite])
+        E[finite] = model.total_energy(Qf[finite], QDf[finite])
     return BatchResult(q0=Q0, qd0=QD0, q=Qf, qd=QDf, divergence=div, t_diverge=tdiv, energy0=E0, energy=E,
                        t_saved=t_saved, q_saved=q_saved, t_final=t_final, dt=h, threshold=float(threshold),
                        nfev=nfev)

@@ -307,3 +307,36 @@ def test_kernel_table_layout():
     P = packed(robot)
     assert np.array_equal(prm[:, 0:9].reshape(4, 3, 3), P.R_pre)
     assert np.array_equal(prm[:, 34:43].reshape(4, 3, 3), P.inertia)
+
+
+# ----------------------------------------------------------------------------------------------
+# the consumers take a model or a robot
+# ----------------------------------------------------------------------------------------------
+
+def test_simulate_and_controllers_take_a_model():
+    from course_lib.controllers import ComputedTorque, PDGravityCompensation
+    from course_lib.simulate import simulate, simulate_batch
+
+    robot = load_robot("planar_2r")
+    q0, qd0 = np.array([0.4, -0.3]), np.array([0.2, 0.1])
+    runs = {b: simulate(compile(robot, b), q0, qd0, 0.3, method="rk4", dt=1e-3) for b in BACKENDS}
+    by_robot = simulate(robot, q0, qd0, 0.3, method="rk4", dt=1e-3)
+    for b, res in runs.items():
+        assert res.success and res.plants[0][1] is robot, b
+        assert np.allclose(res.q, by_robot.q, rtol=0, atol=1e-12), b
+        assert np.allclose(res.energy, by_robot.energy, rtol=0, atol=1e-10), b
+    gen = compile(robot, "generated")
+    assert np.allclose(simulate(robot, q0, qd0, 0.3, method="rk4", dt=1e-3, dynamics=gen.module).q, by_robot.q,
+                       rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="was not derived for robot"):     # a module of another robot
+        simulate(robot.with_payload(1.0, name=robot.name), q0, qd0, 0.1, method="rk4", dynamics=gen.module)
+    batch = simulate_batch(gen, np.stack([q0, q0 + 0.01]), qd0, 0.3, 1e-3)
+    assert np.allclose(batch.q[0], by_robot.q[-1], rtol=0, atol=1e-12)
+    model = compile(robot, "numpy")
+    pd = PDGravityCompensation(model, [40.0, 30.0], [15.0, 10.0], [0.3, -0.4])
+    assert pd.robot is robot and pd.model is model
+    assert np.array_equal(pd.output(0.0, q0, qd0), PDGravityCompensation(robot, [40.0, 30.0], [15.0, 10.0],
+                                                                         q_ref=[0.3, -0.4]).output(0.0, q0, qd0))
+    ct = ComputedTorque(gen, 25.0, 10.0, [0.3, -0.4])
+    assert np.allclose(ct.output(0.0, q0, qd0), ComputedTorque(robot, 25.0, 10.0, [0.3, -0.4]).output(0.0, q0, qd0),
+                       rtol=1e-12, atol=1e-12)
