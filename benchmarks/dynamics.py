@@ -1,6 +1,6 @@
-"""Benchmark: course_lib dynamics (compiled and numpy reference) against Pinocchio.
+"""Benchmark: the model object (compiled backend, numpy reference) against Pinocchio.
 
-Run from the repository root::
+Run with course_lib installed (``make test`` installs it into ``.venv``)::
 
     python benchmarks/dynamics.py            # full run (about a minute)
     python benchmarks/dynamics.py --quick    # fewer repetitions and N = 1000
@@ -8,17 +8,18 @@ Run from the repository root::
 For inverse dynamics (``pin.rnea``), the mass matrix (``pin.crba``) and forward
 dynamics (``pin.aba``) it prints the time per call of
 
-* ``single``: one state per call; course_lib's full public function
-  (``course_lib.dynamics.inverse_dynamics(robot, q, qd, qdd)`` etc., input checks
-  included) against the Pinocchio Python call;
-* ``batch``: time per sample; course_lib one call on an (N, n) batch, Pinocchio
+* ``single``: one state per call; the model's method
+  (``model = course_lib.compile(robot); model.inverse_dynamics(q, qd, qdd)`` etc., shape
+  checks included) against the Pinocchio Python call;
+* ``batch``: time per sample; the model one call on an (N, n) batch, Pinocchio
   a Python loop over the N samples (what a Pinocchio user writes).
 
 Both sides are measured in this process, interleaved: each of ``--repeats``
 rounds times a loop of course_lib calls, then the same loop of Pinocchio calls,
 then (less often) the numpy reference; the table gives the medians.  The
-targets are course_lib / Pinocchio <= 1 per sample batched and <= 5 per single
-call; a row prints PASS or FAIL against its target.  See ``benchmarks/README.md``.
+targets (the ratio course_lib / Pinocchio) are <= 2 for a single call and
+<= 0.3 per sample batched; a row prints PASS or FAIL against its target.
+See ``benchmarks/README.md``.
 """
 from __future__ import annotations
 
@@ -28,19 +29,14 @@ import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+import course_lib
+from course_lib.pinocchio_model import pin_mass_matrix, to_pinocchio
+from course_lib.random_robot import random_robot
 
-import course_lib  # noqa: E402
-from course_lib import dynamics as D  # noqa: E402
-from pinocchio_ref import random_robot, to_pinocchio  # noqa: E402
-
-TARGET = {"single": 5.0, "batch": 1.0}
+TARGET = {"single": 2.0, "batch": 0.3}
 
 
 def environment() -> str:
@@ -72,15 +68,15 @@ def timed(fn, loops: int) -> float:
     return (time.perf_counter() - t0) / loops
 
 
-def cases(robot, model, data, N: int, rng):
+def cases(fast, ref, model, data, N: int, rng):
     """(function, mode) -> (course_lib callable, pinocchio callable, numpy callable, samples per call)."""
     import pinocchio as pin
 
-    n = robot.n
+    n = fast.n
     q1, qd1, qdd1 = rng.uniform(-np.pi, np.pi, size=(3, n))
-    tau1 = D.inverse_dynamics(robot, q1, qd1, qdd1, impl="numpy")
+    tau1 = ref.inverse_dynamics(q1, qd1, qdd1)
     Q, QD, QDD = rng.uniform(-np.pi, np.pi, size=(3, N, n))
-    TAU = D.inverse_dynamics(robot, Q, QD, QDD, impl="numpy")
+    TAU = ref.inverse_dynamics(Q, QD, QDD)
     out = {}
 
     def pin_loop(f, *arrays):
@@ -90,41 +86,38 @@ def cases(robot, model, data, N: int, rng):
         return run
 
     # single calls
-    out["inverse_dynamics", "single"] = (lambda: D.inverse_dynamics(robot, q1, qd1, qdd1),
+    out["inverse_dynamics", "single"] = (lambda: fast.inverse_dynamics(q1, qd1, qdd1),
                                          lambda: pin.rnea(model, data, q1, qd1, qdd1),
-                                         lambda: D.inverse_dynamics(robot, q1, qd1, qdd1, impl="numpy"), 1)
-    out["mass_matrix", "single"] = (lambda: D.mass_matrix(robot, q1),
+                                         lambda: ref.inverse_dynamics(q1, qd1, qdd1), 1)
+    out["mass_matrix", "single"] = (lambda: fast.mass_matrix(q1),
                                     lambda: pin.crba(model, data, q1),
-                                    lambda: D.mass_matrix(robot, q1, impl="numpy"), 1)
-    out["forward_dynamics", "single"] = (lambda: D.forward_dynamics(robot, q1, qd1, tau1),
+                                    lambda: ref.mass_matrix(q1), 1)
+    out["forward_dynamics", "single"] = (lambda: fast.forward_dynamics(q1, qd1, tau1),
                                          lambda: pin.aba(model, data, q1, qd1, tau1),
-                                         lambda: D.forward_dynamics(robot, q1, qd1, tau1, impl="numpy"), 1)
+                                         lambda: ref.forward_dynamics(q1, qd1, tau1), 1)
     # batches: course_lib one call on (N, n), Pinocchio a Python loop (rows of a C array, as a user has)
-    out["inverse_dynamics", "batch"] = (lambda: D.inverse_dynamics(robot, Q, QD, QDD),
+    out["inverse_dynamics", "batch"] = (lambda: fast.inverse_dynamics(Q, QD, QDD),
                                         pin_loop(pin.rnea, Q, QD, QDD),
-                                        lambda: D.inverse_dynamics(robot, Q, QD, QDD, impl="numpy"), N)
-    out["mass_matrix", "batch"] = (lambda: D.mass_matrix(robot, Q),
+                                        lambda: ref.inverse_dynamics(Q, QD, QDD), N)
+    out["mass_matrix", "batch"] = (lambda: fast.mass_matrix(Q),
                                    pin_loop(pin.crba, Q),
-                                   lambda: D.mass_matrix(robot, Q, impl="numpy"), N)
-    out["forward_dynamics", "batch"] = (lambda: D.forward_dynamics(robot, Q, QD, TAU),
+                                   lambda: ref.mass_matrix(Q), N)
+    out["forward_dynamics", "batch"] = (lambda: fast.forward_dynamics(Q, QD, TAU),
                                         pin_loop(pin.aba, Q, QD, TAU),
-                                        lambda: D.forward_dynamics(robot, Q, QD, TAU, impl="numpy"), N)
+                                        lambda: ref.forward_dynamics(Q, QD, TAU), N)
     return out
 
 
-def check_agreement(robot, model, data, rng) -> float:
-    """Largest relative difference course_lib (numba) vs Pinocchio over rnea, crba, aba at 5 states."""
+def check_agreement(fast, model, data, rng) -> float:
+    """Largest relative difference course_lib (compiled) vs Pinocchio over rnea, crba, aba at 5 states."""
     import pinocchio as pin
 
     worst = 0.0
     for _ in range(5):
-        q, qd, qdd = rng.uniform(-np.pi, np.pi, size=(3, robot.n))
-        tau = D.inverse_dynamics(robot, q, qd, qdd)
-        M = D.mass_matrix(robot, q)
-        Mp = np.array(pin.crba(model, data, q))
-        Mp = np.triu(Mp) + np.triu(Mp, 1).T
-        pairs = [(tau, pin.rnea(model, data, q, qd, qdd)), (M, Mp),
-                 (D.forward_dynamics(robot, q, qd, tau), pin.aba(model, data, q, qd, tau))]
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, size=(3, fast.n))
+        tau = fast.inverse_dynamics(q, qd, qdd)
+        pairs = [(tau, pin.rnea(model, data, q, qd, qdd)), (fast.mass_matrix(q), pin_mass_matrix(model, data, q)),
+                 (fast.forward_dynamics(q, qd, tau), pin.aba(model, data, q, qd, tau))]
         for a, b in pairs:
             worst = max(worst, float(np.linalg.norm(a - b) / np.linalg.norm(b)))
     return worst
@@ -136,10 +129,11 @@ def run(repeats: int, N: int, single_loops: int):
     for robot in robots:
         model = to_pinocchio(robot)
         data = model.createData()
+        fast, numpy_ref = course_lib.compile(robot), course_lib.compile(robot, "numpy")
         rng = np.random.default_rng(0)
-        worst = check_agreement(robot, model, data, rng)  # also compiles the kernels
-        print(f"{robot.name}: max relative difference course_lib vs Pinocchio = {worst:.1e}")
-        for (func, mode), (ours, theirs, ref, per) in cases(robot, model, data, N, rng).items():
+        worst = check_agreement(fast, model, data, rng)  # also compiles the kernels
+        print(f"{robot.name}: backend {fast.backend}, max relative difference vs Pinocchio = {worst:.1e}")
+        for (func, mode), (ours, theirs, ref, per) in cases(fast, numpy_ref, model, data, N, rng).items():
             ours(); theirs(); ref()  # warm up
             loops = single_loops if mode == "single" else 1
             t_ours, t_pin, t_ref = [], [], []

@@ -25,6 +25,9 @@ Backends (one class each, all tested against the reference through one parametri
     (:mod:`course_lib.codegen`; the shipped robots' modules are precomputed).  Gravity is one of
     its numbers: another gravity than the robot's raises (zero gravity is allowed).
 
+``"pinocchio"`` (:class:`course_lib.pinocchio_model.PinocchioModel`, needs the ``pin`` package)
+    Pinocchio's ``rnea`` and ``crba``, one state at a time: an independent implementation.
+
 Adding a backend is one subclass of :class:`Model` that defines ``_inverse_dynamics`` and
 ``_mass_matrix`` on batches (and overrides any other ``_method`` it computes faster), plus one
 entry in :data:`BACKENDS`.
@@ -47,7 +50,7 @@ try:  # the compiled path is optional (extra "fast")
 except ImportError:  # pragma: no cover - exercised only without numba
     _fast = None
 
-__all__ = ["Model", "NumpyModel", "NumbaModel", "GeneratedModel", "BACKENDS", "compile", "model_for",
+__all__ = ["Model", "NumpyModel", "NumbaModel", "GeneratedModel", "BACKENDS", "backend_class", "compile", "model_for",
            "default_backend", "SingularMassMatrixError", "SINGULAR_PIVOT_RTOL"]
 
 #: Relative pivot tolerance of the Cholesky factorisation: ``M`` counts as singular when a pivot
@@ -390,8 +393,23 @@ class GeneratedModel(Model):
         return P if self._check_gravity(g, "potential_energy") else np.zeros_like(P)
 
 
-#: Backend name -> model class.
-BACKENDS = {"numpy": NumpyModel, "numba": NumbaModel, "generated": GeneratedModel}
+#: Backend name -> model class, or ``"module:Class"`` of a backend whose module imports this one
+#: (loaded when first asked for).
+BACKENDS = {"numpy": NumpyModel, "numba": NumbaModel, "generated": GeneratedModel,
+            "pinocchio": "course_lib.pinocchio_model:PinocchioModel"}
+
+
+def backend_class(backend: str) -> type:
+    """The model class of a backend name (:data:`BACKENDS`)."""
+    cls = BACKENDS.get(backend)
+    if cls is None:
+        raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+    if isinstance(cls, str):
+        import importlib
+
+        module, name = cls.split(":")
+        cls = BACKENDS[backend] = getattr(importlib.import_module(module), name)
+    return cls
 
 
 def default_backend() -> str:
@@ -406,7 +424,7 @@ def compile(robot, backend=None, **options) -> Model:
     ----------
     robot : Robot or Model
         A model is returned as it is when ``backend`` is None or its own.
-    backend : {"numpy", "numba", "generated"}, optional
+    backend : {"numpy", "numba", "generated", "pinocchio"}, optional
         Default :func:`default_backend`.
     **options
         Passed to the backend's class (``module=``, ``method=`` of :class:`GeneratedModel`).
@@ -423,10 +441,7 @@ def compile(robot, backend=None, **options) -> Model:
             return robot
         robot = robot.robot
     backend = default_backend() if backend is None else backend
-    cls = BACKENDS.get(backend)
-    if cls is None:
-        raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
-    return cls(robot, **options)
+    return backend_class(backend)(robot, **options)
 
 
 def model_for(robot_or_model, backend=None) -> Model:

@@ -39,6 +39,12 @@ ROBOTS = {
 }
 #: Robots whose generated module must be derived during the test (no precomputed one): slow.
 SLOW_GENERATED = {"random_std_6", "random_mod_7"}
+try:
+    import pinocchio  # noqa: F401
+except ImportError:
+    HAVE_PIN = False
+else:
+    HAVE_PIN = True
 OTHER_BACKENDS = [b for b in BACKENDS if b != "numpy"]
 
 _robots: dict = {}
@@ -54,6 +60,8 @@ def _cases():
     for backend in OTHER_BACKENDS:
         for name in ROBOTS:
             marks = [pytest.mark.slow] if backend == "generated" and name in SLOW_GENERATED else []
+            if backend == "pinocchio" and not HAVE_PIN:
+                marks.append(pytest.mark.skip(reason="pinocchio (package pin, extra dev) is not installed"))
             yield pytest.param((backend, name), id=f"{backend}-{name}", marks=marks)
 
 
@@ -246,14 +254,15 @@ def test_compile_and_model_for():
     assert model_for(robot, "numpy") is model_for(robot, "numpy")        # kept with the robot
     assert model_for(m) is m
     assert "planar" in repr(m) and "numpy" in repr(m)
-    with pytest.raises(ValueError, match=r"backend must be one of \['generated', 'numba', 'numpy'\], got 'jax'"):
+    with pytest.raises(ValueError, match=r"backend must be one of \['generated', 'numba', 'numpy', 'pinocchio'\], "
+                                         r"got 'jax'"):
         compile(robot, "jax")
 
 
 def test_functional_api_is_the_model():
     robot = get_robot("random_std_3")
     q, qd, qdd, tau = states(3, seed=2)
-    for backend in BACKENDS:
+    for backend in ("numpy", "numba", "generated"):
         m = compile(robot, backend)
         assert np.array_equal(D.inverse_dynamics(robot, q, qd, qdd, impl=backend), m.inverse_dynamics(q, qd, qdd))
         assert np.array_equal(D.coriolis_matrix(robot, q, qd, impl=backend), m.coriolis_matrix(q, qd))

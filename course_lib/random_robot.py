@@ -1,0 +1,58 @@
+"""Seeded random serial arms with full physical inertias: test arms nobody tuned by hand.
+
+Used by the tests (every backend against the reference), the benchmarks and exercises.  Every draw
+comes from ``numpy.random.default_rng(seed)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .robot import Link, Robot
+
+__all__ = ["random_rotation", "random_inertia", "random_robot"]
+
+
+def random_rotation(rng) -> np.ndarray:
+    """A random proper rotation matrix (3x3, det +1) from the QR factorisation of a Gaussian matrix."""
+    Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q = Q * np.sign(np.diag(R))
+    if np.linalg.det(Q) < 0:
+        Q[:, 0] = -Q[:, 0]
+    return Q
+
+
+def random_inertia(rng, mass: float) -> np.ndarray:
+    """A physical, full (non-diagonal) inertia about the centre of mass [kg m^2].
+
+    ``R diag(I1, I2, I3) R'`` with ``I1 = s_y + s_z``, ``I2 = s_x + s_z``,
+    ``I3 = s_x + s_y`` from positive second moments ``s = m * U(0.002, 0.05) m^2``,
+    so the triangle inequality ``I_a + I_b >= I_c`` holds strictly.
+    """
+    s = mass * rng.uniform(0.002, 0.05, size=3)
+    principal = np.array([s[1] + s[2], s[0] + s[2], s[0] + s[1]])
+    R = random_rotation(rng)
+    J = R @ np.diag(principal) @ R.T
+    return 0.5 * (J + J.T)
+
+
+def random_robot(seed: int, n: int = 6, convention: str = "standard", gravity=None) -> Robot:
+    """A random serial revolute arm with full inertias, seeded.
+
+    DH parameters ``a, d ~ U(-0.5, 0.5)`` m, ``alpha, theta ~ U(-pi, pi)`` rad
+    (nonzero offsets), masses ``U(0.5, 8)`` kg, centres of mass ``U(-0.2, 0.2)`` m
+    per axis, inertias from :func:`random_inertia`; gravity a random direction
+    of magnitude 9.81 m/s^2 unless given.
+    """
+    rng = np.random.default_rng(seed)
+    links = []
+    for _ in range(n):
+        m = float(rng.uniform(0.5, 8.0))
+        links.append(Link(a=float(rng.uniform(-0.5, 0.5)), alpha=float(rng.uniform(-np.pi, np.pi)),
+                          d=float(rng.uniform(-0.5, 0.5)), theta=float(rng.uniform(-np.pi, np.pi)),
+                          mass=m, com=tuple(rng.uniform(-0.2, 0.2, size=3)),
+                          inertia=random_inertia(rng, m)))
+    if gravity is None:
+        v = rng.normal(size=3)
+        gravity = 9.81 * v / np.linalg.norm(v)
+    return Robot(name=f"random {convention} {n}R (seed {seed})", source="random test robot",
+                 convention=convention, gravity=tuple(float(x) for x in gravity), links=tuple(links))
