@@ -18,11 +18,12 @@ NBVAL_ARGS := -o addopts= --strict-markers --nbval-lax --nbval-current-env \
 	--nbval-cell-timeout=300 --nbval-sanitize-with notebooks/nbval_sanitize.cfg \
 	-p no:cacheprovider notebooks/
 
-.PHONY: lab test test-unit test-notebooks venv clean help
+.PHONY: lab test test-fast test-unit test-notebooks venv clean help
 
 help:
 	@echo "make lab    open the course in JupyterLab (creates .venv when missing)"
 	@echo "make test   run unit tests, doctests and all notebooks (installs the dev extra when needed)"
+	@echo "make test-fast  unit tests and doctests without the slow ones and without notebooks (edit-test loop)"
 	@echo "make clean  remove .venv and caches"
 
 $(VENV_CFG):
@@ -54,6 +55,13 @@ test-unit: $(DEV_STAMP)
 	@start=$$(date +%s); status=0; \
 	$(BIN)/python -m pytest || status=$$?; \
 	echo "[time] unit tests and doctests: $$(( $$(date +%s) - start )) s (exit $$status)"; \
+	exit $$status
+
+# The edit-test loop: no notebooks, no tests marked slow.
+test-fast: $(DEV_STAMP)
+	@start=$$(date +%s); status=0; \
+	$(BIN)/python -m pytest -m "not slow" || status=$$?; \
+	echo "[time] fast unit tests and doctests: $$(( $$(date +%s) - start )) s (exit $$status)"; \
 	exit $$status
 
 # Notebooks through nbval. A notebooks/ folder without any .ipynb is skipped with a

@@ -4,8 +4,8 @@ Hoifodt (2011) prints, from his Maple worksheet, the joint-1 torque tau_1 collec
 (seed lines 2159-2503) and the kinetic energy K = 1/2 qd' M qd after ``combine(..., trig)``
 (lines 2562-2698).  A K term in qd_i^2 carries M_ii / 2, a term in qd_i qd_j (i != j) carries M_ij.
 Each anchor below is transcribed with its seed line; the transcription is checked against the seed
-text when it is at hand (environment variable COURSE_SEEDS_DIR, or ``../shared/seeds`` beside the
-checkout), the coefficients always:
+text when it is at hand (the folder named by COURSE_SEEDS_DIR, ``conftest.seed_path``; in CI a missing
+text fails), the coefficients always:
 
 * symbolically: the exact Fourier series of M_ij of the Newton-Euler and the Lagrange-Euler models
   (course_lib.symbolic.fourier_coefficients: c, s -> (z +- 1/z) and Laurent coefficients);
@@ -14,8 +14,6 @@ checkout), the coefficients always:
 * tau_1: the qdd_1 and qdd_2 coefficients are M11 and M12, and its qd_1 qd_2 coefficient is dM11/dq2,
   whose printed terms 4.490544 sin(pi - 2 q2) (L2207) and 1.92948 sin(pi/2 - q2) (L2218) follow.
 """
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +22,8 @@ import sympy as sp
 from course_lib import lagrange, load_robot, newton_euler
 from course_lib.dynamics import mass_matrix
 from course_lib.symbolic import fourier_coefficients, from_robot
+
+from conftest import seed_path
 
 SEED = "001_da6e28f012e659e7.txt"
 Z = (0, 0, 0, 0, 0, 0)
@@ -69,21 +69,8 @@ TAU1_QD1QD2 = [
 ]
 
 
-def _seed_lines():
-    candidates = []
-    if os.environ.get("COURSE_SEEDS_DIR"):
-        candidates.append(Path(os.environ["COURSE_SEEDS_DIR"]) / SEED)
-    candidates.append(Path(__file__).resolve().parents[2] / "shared" / "seeds" / SEED)
-    for path in candidates:
-        if path.is_file():
-            return path.read_text(encoding="utf-8").splitlines()
-    return None
-
-
 def test_transcription_matches_the_seed():
-    lines = _seed_lines()
-    if lines is None:
-        pytest.skip("seed text not available (set COURSE_SEEDS_DIR)")
+    lines = seed_path(SEED).read_text(encoding="utf-8").splitlines()
     for line, text, *_ in ANCHORS + TAU1_QD1QD2:
         assert text in lines[line - 1], f"seed line {line} does not contain {text!r}"
 

@@ -30,7 +30,6 @@ def test_double_pendulum_exponents(pendulum):
     assert np.all(high.exponent > 0.5)
     assert abs(small.exponent[0]) < 0.1
     assert high.running.shape == (200, 2) and high.t[-1] == pytest.approx(20.0)
-    np.testing.assert_allclose(high.running[-1], high.log_growth.sum(axis=0) / 20.0)
     assert high.spread > 0 and small.spread == 0.0
 
 

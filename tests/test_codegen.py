@@ -187,5 +187,7 @@ def test_derived_data_regenerate(name, method):
     fresh = codegen.derive_summary(name, method, module)
     for key in ("operations", "expression_size", "subexpressions"):
         assert fresh[key] == entry[key], key
-    if sympy.__version__ == entry["sympy"]:
-        assert module.source == (DERIVED / codegen.derived_name(name, method)).read_text()
+    if sympy.__version__ != entry["sympy"]:
+        pytest.skip(f"sympy {sympy.__version__} is not the {entry['sympy']} that wrote data/derived: operation "
+                    "counts and sizes agree, the source text is not compared")
+    assert module.source == (DERIVED / codegen.derived_name(name, method)).read_text()

@@ -165,3 +165,29 @@ def test_settling_time_criterion():
     assert math.isnan(per[1])                                        # zero step: left out
     ts_abs, _ = settling_time(t, q, [1.0, 0.0], 0.1, relative=False)
     assert ts_abs == pytest.approx(-np.log(0.1) / 2, abs=0.011)
+
+
+def test_pd_tracks_a_moving_reference_with_the_predicted_lag():
+    """A disc on a vertical axis (no gravity torque, M = I constant) tracking Son's sinusoidal velocity
+    profile: the error obeys ``I e'' + Kd e' + Kp e = -I qdd_r``, so after the transient its amplitude
+    is ``I Vmax w / |Kp - I w^2 + i Kd w|``; a PD that ignored the reference velocity would be driven
+    by ``Kd qd_r`` too (ten times more here)."""
+    from course_lib.robot import Link, Robot
+    from course_lib.trajectories import SinusoidalVelocity
+
+    disc = Link(a=0.0, alpha=0.0, d=0.0, theta=0.0, mass=2.0, com=(0.0, 0.0, 0.0),
+                inertia=((0.25, 0.0, 0.0), (0.0, 0.25, 0.0), (0.0, 0.0, 0.5)))
+    rotor = Robot(name="rotor", source="course test", convention="standard", gravity=(0.0, 0.0, -9.81),
+                  links=(disc,))
+    inertia, kp, kd, vmax, w = 0.5, 50.0, 10.0, 1.0, 2.0
+    ref = SinusoidalVelocity([0.0], vmax, w / (2 * np.pi))
+    ctrl = PDGravityCompensation(rotor, kp, kd, ref, stiff=False)
+    q_r, qd_r, _ = ref.evaluate(0.7)
+    assert np.allclose(ctrl.output(0.7, q_r, qd_r), 0.0, atol=1e-12)          # on the reference: no PD torque
+    res = simulate(rotor, [0.0], [0.0], 20.0, torque=ctrl, method="DOP853", rtol=1e-10, atol=1e-10,
+                   t_eval=np.linspace(0.0, 20.0, 4001))
+    assert res.success
+    e = res.q[:, 0] - ref.evaluate(res.t)[0][:, 0]
+    steady = np.max(np.abs(e[res.t > 10.0]))                                   # transient: e^-10 t
+    predicted = inertia * vmax * w / abs(kp - inertia * w**2 + 1j * kd * w)
+    assert steady == pytest.approx(predicted, rel=1e-3)

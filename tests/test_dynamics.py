@@ -177,3 +177,28 @@ def test_agrees_with_pinocchio(any_robot, rng, impl):
                        pin.computeGeneralizedGravity(model, data, q[k])) < RTOL_ALGEBRA
         assert D.kinetic_energy(any_robot, q[k], qd[k], impl=impl) == pytest.approx(
             pin.computeKineticEnergy(model, data, q[k], qd[k]), rel=RTOL_ALGEBRA)
+
+
+@pytest.mark.parametrize("impl", IMPLS + ["generated"])
+def test_gravity_argument_of_every_energy_function(impl):
+    """P is linear in gravity and computed from the centres of mass: P(q, g) = -sum m_i g . c_i(q);
+    total_energy passes its gravity on (zero gravity: the kinetic energy alone)."""
+    from course_lib.kinematics import com_positions
+
+    robot = load_robot("irb140")
+    rng = np.random.default_rng(4)
+    q, qd = rng.uniform(-np.pi, np.pi, (2, 5, 6))
+    masses = np.array([ln.mass for ln in robot.links])
+    g_robot = np.array(robot.gravity)
+    P_own = -np.einsum("i,Sij,j->S", masses, com_positions(robot, q), g_robot)
+    assert rel_err(D.potential_energy(robot, q, impl=impl), P_own) < RTOL_ALGEBRA
+    assert rel_err(D.potential_energy(robot, q, g_robot, impl=impl), P_own) < RTOL_ALGEBRA
+    assert np.all(D.potential_energy(robot, q, np.zeros(3), impl=impl) == 0.0)
+    K = D.kinetic_energy(robot, q, qd, impl=impl)
+    assert rel_err(D.total_energy(robot, q, qd, impl=impl), K + P_own) < RTOL_ALGEBRA
+    assert rel_err(D.total_energy(robot, q, qd, np.zeros(3), impl=impl), K) < RTOL_ALGEBRA
+    if impl != "generated":     # gravity is a number inside a generated module
+        g = np.array([0.5, -1.0, 2.0])
+        P_g = -np.einsum("i,Sij,j->S", masses, com_positions(robot, q), g)
+        assert rel_err(D.potential_energy(robot, q, g, impl=impl), P_g) < RTOL_ALGEBRA
+        assert rel_err(D.total_energy(robot, q, qd, g, impl=impl), K + P_g) < RTOL_ALGEBRA

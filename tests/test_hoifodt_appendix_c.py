@@ -8,14 +8,14 @@ mode k is computed exactly by averaging over a regular grid of 8 points per join
 degrees that occur, at most 2 per joint).  The terms below are transcribed from the seed with their line
 numbers; when the seed text is available (env COURSE_SEEDS_DIR) the transcription itself is checked.
 """
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from course_lib import load_robot
 from course_lib.dynamics import mass_matrix
+
+from conftest import seed_path
 
 SEED = "001_da6e28f012e659e7.txt"
 
@@ -85,10 +85,7 @@ def test_kinetic_energy_coefficient(grid_mass_matrix, line, text, i, j, k, phi, 
 
 
 def test_transcription_matches_seed():
-    seeds = os.environ.get("COURSE_SEEDS_DIR")
-    if not seeds or not (Path(seeds) / SEED).exists():
-        pytest.skip("COURSE_SEEDS_DIR is unset or lacks the Hoifodt seed text; transcription not re-checked")
-    lines = (Path(seeds) / SEED).read_text(encoding="utf-8").splitlines()
+    lines = seed_path(SEED).read_text(encoding="utf-8").splitlines()
     for line, text, *_ in TERMS:
         assert text in lines[line - 1], f"seed line {line} does not contain {text!r}: {lines[line - 1][:200]!r}"
 

@@ -86,3 +86,57 @@ def test_midpoint_is_symplectic_on_the_flow_map(pendulum):
     J = np.column_stack([(step_qp(z0 + eps * e) - step_qp(z0 - eps * e)) / (2 * eps) for e in np.eye(4)])
     Omega = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.eye(2), np.zeros((2, 2))]])
     np.testing.assert_allclose(J.T @ Omega @ J, Omega, atol=1e-7)
+
+
+# ---- time-varying torques against known solutions ----
+# One revolute link without gravity: M = I (constant), no Coriolis term, so qdd = tau(t) / I exactly
+# and the motion has a closed form; the time at which each stage evaluates the torque matters.
+
+def _rotor():
+    from course_lib.robot import Link, Robot
+
+    link = Link(a=0.0, alpha=0.0, d=0.0, theta=0.0, mass=2.0, com=(0.0, 0.0, 0.0),
+                inertia=((0.25, 0.0, 0.0), (0.0, 0.25, 0.0), (0.0, 0.0, 0.5)))
+    return Robot(name="rotor", source="a disc on a vertical axis (course test)", convention="standard",
+                 gravity=(0.0, 0.0, -9.81), links=(link,))
+
+
+OMEGA = 3.0     # rad/s of the torque tau(t) = I A cos(OMEGA t)
+AMP = 2.0       # rad/s^2
+
+
+def _exact(t, q0=0.1, qd0=-0.2):
+    """q(t), qd(t) for qdd = AMP cos(OMEGA t)."""
+    return (q0 + qd0 * t + AMP / OMEGA**2 * (1.0 - np.cos(OMEGA * t)),
+            qd0 + AMP / OMEGA * np.sin(OMEGA * t))
+
+
+@pytest.mark.parametrize("method", sorted(ORDERS))
+def test_time_varying_torque_order_against_closed_form(method):
+    """Every fixed-step method reaches its order with a torque that depends on time: a stage evaluated
+    at the wrong time (RK4's third at t, the midpoint rule's torque at t_k) loses orders here."""
+    rotor = _rotor()
+    inertia = 0.5
+    torque = lambda t, q, qd: np.array([inertia * AMP * np.cos(OMEGA * t)])  # noqa: E731
+    hs = np.array([0.02, 0.01, 0.005]) if method != "rk4" else np.array([0.1, 0.05, 0.025])
+    T_end = 2.0
+    q_ex, qd_ex = _exact(T_end)
+    errors = []
+    for h in hs:
+        res = simulate(rotor, [0.1], [-0.2], T_end, torque, method=method, dt=h)
+        assert res.success, res.message
+        errors.append(max(abs(res.q[-1, 0] - q_ex), abs(res.qd[-1, 0] - qd_ex)))
+    slope = np.polyfit(np.log(hs), np.log(errors), 1)[0]
+    assert abs(slope - ORDERS[method]) < 0.25, f"{method}: measured order {slope:.3f}, expected {ORDERS[method]}"
+
+
+@pytest.mark.parametrize("method, sign", [("euler", -1.0), ("semi_implicit", +1.0), ("son", 0.0)])
+def test_constant_acceleration_error_of_the_first_order_methods(method, sign):
+    """Constant acceleration a from rest: explicit Euler lags by exactly h a t / 2 in q, semi-implicit
+    Euler (velocity first) leads by h a t / 2, Son's eq 5.3 is exact; all three keep qd exact."""
+    rotor = _rotor()
+    a, h, T_end = 4.0, 0.01, 1.0
+    res = simulate(rotor, [0.0], [0.0], T_end, [0.5 * a], method=method, dt=h)
+    q_exact = 0.5 * a * T_end**2
+    assert res.q[-1, 0] - q_exact == pytest.approx(sign * 0.5 * h * a * T_end, abs=1e-12)
+    assert res.qd[-1, 0] == pytest.approx(a * T_end, abs=1e-12)

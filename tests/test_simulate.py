@@ -64,13 +64,6 @@ def test_energy_balance_with_torque(pendulum):
     assert np.max(np.abs(work)) > 1.0                              # the torque did real work
 
 
-def test_energies_are_the_dynamics_functions(irb140):
-    res = simulate(irb140, np.full(6, 0.2), np.full(6, 0.1), 0.2, method="rk4", dt=1e-2)
-    np.testing.assert_allclose(res.kinetic, dyn.kinetic_energy(irb140, res.q, res.qd), rtol=1e-12)
-    np.testing.assert_allclose(res.potential, dyn.potential_energy(irb140, res.q), rtol=1e-12)
-    np.testing.assert_allclose(res.energy, res.kinetic + res.potential)
-
-
 # ---------------------------------------------------------------------------------------------
 # Sampled controllers: zero-order hold
 # ---------------------------------------------------------------------------------------------

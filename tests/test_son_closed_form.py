@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from course_lib import dynamics, load_robot
 from course_lib import son_closed_form as scf
+
+from conftest import seed_path
 
 RTOL = 1e-10            # closed form against the reference, relative
 DIFFERENT = 1e-6        # an erratum's effect must exceed this relative size somewhere
@@ -35,12 +35,7 @@ REFLECTIVE_EXTRA = {(1, 6, 6), (2, 3, 6), (2, 6, 6), (3, 6, 6), (4, 6, 6), (5, 6
 
 @pytest.fixture(scope="module")
 def seeds_dir():
-    d = os.environ.get(scf.ENV_VAR)
-    if not d:
-        pytest.skip(f"{scf.ENV_VAR} is unset: Son's printed code is read from {scf.SEED_FILE} in that folder")
-    if not (Path(d) / scf.SEED_FILE).is_file():
-        pytest.skip(f"{scf.ENV_VAR}={d!r} holds no {scf.SEED_FILE}: Son's printed code cannot be read")
-    return d
+    return str(seed_path(scf.SEED_FILE).parent)
 
 
 @pytest.fixture(scope="module")
