@@ -36,6 +36,10 @@ def _cmd_derive(args) -> int:
         robot = load_robot(args.robot)
     except RobotDataError as exc:
         raise CommandError(str(exc)) from None
+    try:
+        codegen.check_writable(args.output)            # before the derivation, not after it
+    except codegen.OutputError as exc:
+        raise CommandError(str(exc)) from None
     t0 = time.perf_counter()
     module = codegen.generate(robot, args.method)
     try:
@@ -45,7 +49,7 @@ def _cmd_derive(args) -> int:
     elapsed = time.perf_counter() - t0
     print(f"wrote {path}: {robot.name}, {robot.n} joints, {args.method} route")
     for name, ops in module.operations.items():
-        parts = ", ".join(f"{k} {ops[k]}" for k in codegen._OPS)
+        parts = ", ".join(f"{k} {ops[k]}" for k in codegen.OPERATIONS)
         print(f"  {name}: {ops['total']} operations ({parts}); {ops['sincos']} sin/cos")
     print(f"  time: derivation {module.seconds['derivation']:.2f} s, "
           f"code generation {module.seconds['code generation']:.2f} s, total {elapsed:.2f} s")

@@ -42,12 +42,14 @@ from sympy.printing.pycode import PythonCodePrinter
 from . import lagrange, newton_euler
 from .symbolic import Program, from_robot
 
-__all__ = ["METHODS", "GeneratedModule", "generate", "count_operations", "write_module", "load_module",
+__all__ = ["METHODS", "GeneratedModule", "generate", "count_operations", "write_module", "check_writable", "load_module",
            "module_for", "derived_dir"]
 
 #: The two derivation routes ``generate`` accepts.
 METHODS = ("newton-euler", "lagrange")
-_OPS = ("ADD", "SUB", "MUL", "DIV", "POW", "NEG")
+#: The arithmetic operations counted (module docstring).
+OPERATIONS = ("ADD", "SUB", "MUL", "DIV", "POW", "NEG")
+_OPS = OPERATIONS
 
 
 def count_operations(exprs) -> dict:
@@ -406,6 +408,26 @@ def generate(robot, method: str = "newton-euler") -> GeneratedModule:
 
 class OutputError(OSError):
     """The generated module cannot be written where asked; the message names the path and why."""
+
+
+def check_writable(path) -> Path:
+    """Raise :class:`OutputError` unless a module can be written to ``path`` (checked by creating and
+    removing a temporary file beside it), so that a long derivation is not wasted on a bad path."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"cannot write the module to {path}: it is a directory")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(f"cannot write the module to {path}: directory {folder} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"cannot write the module to {path}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(tmp)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise OutputError(f"cannot write the module to {path}: the file exists and is not writable")
+    return path
 
 
 def write_module(source: str, path) -> Path:

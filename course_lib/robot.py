@@ -17,6 +17,12 @@ Conventions
   inertia tensor about the centre of mass, in the axes of frame i [kg m^2]
   (products of inertia with the minus sign inside: ``I_xy = -int x y dm``).
 * ``gravity`` is the gravitational acceleration in the base frame [m/s^2].
+
+Every joint is revolute: a ``type`` other than ``"revolute"`` is refused with "only revolute
+joints are supported".  All errors of a file are reported at once (:attr:`RobotDataError.errors`);
+implausible but possible values (a link over :data:`PLAUSIBLE_MASS` kg, a centre of mass over
+:data:`PLAUSIBLE_DISTANCE` m from its frame, a product of inertia larger than the moments it couples)
+give a :class:`ImplausibleRobotWarning` and load.
 """
 from __future__ import annotations
 
@@ -24,12 +30,13 @@ import dataclasses
 import math
 import os
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Link", "Robot", "RobotDataError", "load_robot", "robot_files", "data_dir"]
+__all__ = ["Link", "Robot", "RobotDataError", "ImplausibleRobotWarning", "load_robot", "robot_files", "data_dir"]
 
 #: Largest accepted magnitude of an angle [rad]; larger values are probably degrees.
 ANGLE_LIMIT = 2.0 * math.pi
@@ -37,8 +44,48 @@ ANGLE_LIMIT = 2.0 * math.pi
 INERTIA_RTOL = 1e-9
 
 
+#: Heavier links [kg] are accepted with a warning (a typo of grams for kilograms, say).
+PLAUSIBLE_MASS = 1000.0
+#: Centres of mass farther from their link frame [m] are accepted with a warning (millimetres?).
+PLAUSIBLE_DISTANCE = 10.0
+
+
 class RobotDataError(ValueError):
-    """A robot description is invalid; the message names file, link, field and value."""
+    """A robot description is invalid; the message names file, link, field and value.
+
+    ``errors`` lists every problem found (one line each); the message holds them all.
+    """
+
+    def __init__(self, message, errors=None):
+        super().__init__(message)
+        self.errors = list(errors) if errors else [message]
+
+
+class ImplausibleRobotWarning(UserWarning):
+    """A robot value is possible but probably a mistake (units, a typo); the message says which."""
+
+
+class _Errors:
+    """Collects the errors of one robot description so that all are reported at once."""
+
+    def __init__(self):
+        self.errors = []
+
+    def check(self, fn, *args):
+        """``fn(*args)``, or None after noting its RobotDataError(s)."""
+        try:
+            return fn(*args)
+        except RobotDataError as exc:
+            self.errors.extend(exc.errors)
+            return None
+
+    def raise_if_any(self, file):
+        if not self.errors:
+            return
+        if len(self.errors) == 1:
+            raise RobotDataError(self.errors[0])
+        where = f"robot file {file}" if file else "robot"
+        raise RobotDataError(f"{where}: {len(self.errors)} errors:\n  " + "\n  ".join(self.errors), self.errors)
 
 
 def _where(file: str | None, link: int | None, fieldname: str | None) -> str:
@@ -143,6 +190,9 @@ class Link:
     accept_unphysical : str or None
         Reason for accepting an inertia that fails the physical checks (the
         thesis data must stay reproducible); ``None`` means checks apply.
+    massless_inertia : str or None
+        Reason for a link with zero mass but an inertia (a rotor whose mass is
+        counted elsewhere, say); ``None`` means a massless link has zero inertia.
     """
 
     a: float
@@ -155,46 +205,70 @@ class Link:
     q_limits: tuple[float, float] | None = None
     qd_max: float | None = None
     accept_unphysical: str | None = None
+    massless_inertia: str | None = None
     _file: str | None = field(default=None, repr=False, compare=False)
     _index: int | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         f, i = self._file, self._index
         s = object.__setattr__
-        s(self, "a", _real(self.a, f, i, "a"))
-        s(self, "alpha", _angle(self.alpha, f, i, "alpha"))
-        s(self, "d", _real(self.d, f, i, "d"))
-        s(self, "theta", _angle(self.theta, f, i, "theta"))
-        m = _real(self.mass, f, i, "mass")
-        if m < 0:
-            _fail(f, i, "mass", "mass must be >= 0 kg", self.mass)
+        err = _Errors()
+        for name, check in (("a", _real), ("alpha", _angle), ("d", _real), ("theta", _angle)):
+            s(self, name, err.check(check, getattr(self, name), f, i, name))
+        m = err.check(_real, self.mass, f, i, "mass")
+        if m is not None and m < 0:
+            err.check(_fail, f, i, "mass", "mass must be >= 0 kg", self.mass)
         s(self, "mass", m)
-        s(self, "com", _vector(self.com, 3, f, i, "com"))
-        s(self, "inertia", _matrix3(self.inertia, f, i, "inertia"))
+        s(self, "com", err.check(_vector, self.com, 3, f, i, "com"))
+        s(self, "inertia", err.check(_matrix3, self.inertia, f, i, "inertia"))
         if self.q_limits is not None:
-            lo, hi = _vector(self.q_limits, 2, f, i, "q_limits")
-            if not lo < hi:
-                _fail(f, i, "q_limits", "lower limit must be below the upper limit", self.q_limits)
-            if max(abs(lo), abs(hi)) > 4 * ANGLE_LIMIT:
-                _fail(f, i, "q_limits", "limit beyond 4 turns; limits are in radians", self.q_limits)
-            s(self, "q_limits", (lo, hi))
+            lim = err.check(_vector, self.q_limits, 2, f, i, "q_limits")
+            if lim is not None:
+                lo, hi = lim
+                if not lo < hi:
+                    err.check(_fail, f, i, "q_limits", "lower limit must be below the upper limit", self.q_limits)
+                elif max(abs(lo), abs(hi)) > 4 * ANGLE_LIMIT:
+                    err.check(_fail, f, i, "q_limits", "limit beyond 4 turns; limits are in radians", self.q_limits)
+                s(self, "q_limits", (lo, hi))
         if self.qd_max is not None:
-            v = _real(self.qd_max, f, i, "qd_max")
-            if v <= 0:
-                _fail(f, i, "qd_max", "speed limit must be > 0 rad/s", self.qd_max)
+            v = err.check(_real, self.qd_max, f, i, "qd_max")
+            if v is not None and v <= 0:
+                err.check(_fail, f, i, "qd_max", "speed limit must be > 0 rad/s", self.qd_max)
             s(self, "qd_max", v)
-        if self.accept_unphysical is not None:
-            if not isinstance(self.accept_unphysical, str) or not self.accept_unphysical.strip():
-                _fail(f, i, "accept_unphysical", "must be a non-empty string giving the reason",
-                      self.accept_unphysical)
+        for key in ("accept_unphysical", "massless_inertia"):
+            reason = getattr(self, key)
+            if reason is not None and (not isinstance(reason, str) or not reason.strip()):
+                err.check(_fail, f, i, key, "must be a non-empty string giving the reason", reason)
+        if self.inertia is not None:
             J = np.asarray(self.inertia)
-            if not np.allclose(J, J.T, rtol=0, atol=INERTIA_RTOL * max(np.max(np.abs(J)), 1e-300)):
-                _fail(f, i, "inertia", "inertia is not symmetric (accept_unphysical does not cover this)",
-                      J.tolist())
-        else:
-            check_inertia(self.inertia, f, i, "inertia")
-        if m == 0 and np.any(self.inertia):
-            _fail(f, i, "inertia", "a massless link must have zero inertia", self.inertia)
+            if self.accept_unphysical is not None:
+                if not np.allclose(J, J.T, rtol=0, atol=INERTIA_RTOL * max(np.max(np.abs(J)), 1e-300)):
+                    err.check(_fail, f, i, "inertia", "inertia is not symmetric (accept_unphysical does not cover this)",
+                              J.tolist())
+            else:
+                err.check(check_inertia, self.inertia, f, i, "inertia")
+            if m == 0 and np.any(J) and self.massless_inertia is None:
+                err.check(_fail, f, i, "inertia", "a massless link must have zero inertia (or give the reason "
+                          "for a rotating part without mass under massless_inertia)", self.inertia)
+        err.raise_if_any(f)
+        self._warn_implausible()
+
+    def _warn_implausible(self):
+        where = _where(self._file, self._index, None)
+        if self.mass > PLAUSIBLE_MASS:
+            warnings.warn(f"{where}: mass {self.mass:g} kg is over {PLAUSIBLE_MASS:g} kg (grams typed as kilograms?)",
+                          ImplausibleRobotWarning, stacklevel=3)
+        dist = math.dist(self.com, (0.0, 0.0, 0.0))
+        if dist > PLAUSIBLE_DISTANCE:
+            warnings.warn(f"{where}: centre of mass {dist:g} m from the link frame, over {PLAUSIBLE_DISTANCE:g} m "
+                          "(millimetres typed as metres?)", ImplausibleRobotWarning, stacklevel=3)
+        J = np.asarray(self.inertia)
+        for r, c in ((0, 1), (0, 2), (1, 2)) if self.accept_unphysical is None else ():   # already explained
+            if abs(J[r, c]) > min(J[r, r], J[c, c]):
+                warnings.warn(f"{where}: product of inertia I[{r}][{c}] = {J[r, c]:g} kg m^2 is larger than the "
+                              f"moments it couples ({J[r, r]:g}, {J[c, c]:g}); is the sign convention "
+                              "I_xy = -int x y dm followed?", ImplausibleRobotWarning, stacklevel=3)
+                break
 
     @property
     def physical(self) -> bool:
@@ -354,6 +428,8 @@ class Robot:
                 d["qd_max"] = ln.qd_max
             if ln.accept_unphysical is not None:
                 d["accept_unphysical"] = ln.accept_unphysical
+            if ln.massless_inertia is not None:
+                d["massless_inertia"] = ln.massless_inertia
             out["links"].append(d)
         return out
 
@@ -361,7 +437,7 @@ class Robot:
 _TOP_REQUIRED = {"name", "source", "convention", "gravity", "links"}
 _TOP_OPTIONAL = {"notes"}
 _LINK_REQUIRED = {"a", "alpha", "d", "theta", "mass", "com", "inertia"}
-_LINK_OPTIONAL = {"q_limits", "qd_max", "accept_unphysical", "notes"}
+_LINK_OPTIONAL = {"q_limits", "qd_max", "accept_unphysical", "massless_inertia", "notes", "type"}
 
 
 def data_dir() -> Path:
@@ -378,36 +454,52 @@ def robot_files() -> list[Path]:
 
 
 def robot_from_dict(doc: dict, file: str | None = None) -> Robot:
-    """Build a :class:`Robot` from a dictionary in the robot-file schema, strictly checked."""
+    """Build a :class:`Robot` from a dictionary in the robot-file schema, strictly checked.
+
+    Every error of the description is collected and reported in one :class:`RobotDataError`.
+    """
     if not isinstance(doc, dict):
         _fail(file, None, None, "top level must be a table", doc)
+    err = _Errors()
     unknown = set(doc) - _TOP_REQUIRED - _TOP_OPTIONAL
     if unknown:
-        _fail(file, None, sorted(unknown)[0], f"unknown key(s) {sorted(unknown)}; allowed: "
-              f"{sorted(_TOP_REQUIRED | _TOP_OPTIONAL)}")
+        err.check(_fail, file, None, sorted(unknown)[0], f"unknown key(s) {sorted(unknown)}; allowed: "
+                  f"{sorted(_TOP_REQUIRED | _TOP_OPTIONAL)}")
     missing = _TOP_REQUIRED - set(doc)
     if missing:
-        _fail(file, None, sorted(missing)[0], f"missing key(s) {sorted(missing)}")
-    rows = doc["links"]
-    if not isinstance(rows, list) or not rows:
-        _fail(file, None, "links", "must be a non-empty array of tables [[links]]", rows)
+        err.check(_fail, file, None, sorted(missing)[0], f"missing key(s) {sorted(missing)}")
+    if "notes" in doc and not isinstance(doc["notes"], str):
+        err.check(_fail, file, None, "notes", "must be a string", doc["notes"])
+    rows = doc.get("links")
     links = []
-    for k, row in enumerate(rows, start=1):
+    if "links" in doc and (not isinstance(rows, list) or not rows):
+        err.check(_fail, file, None, "links", "must be a non-empty array of tables [[links]]", rows)
+        rows = []
+    for k, row in enumerate(rows or [], start=1):
         if not isinstance(row, dict):
-            _fail(file, k, None, "each [[links]] entry must be a table", row)
+            err.check(_fail, file, k, None, "each [[links]] entry must be a table", row)
+            continue
+        ok = True
+        if "type" in row and row["type"] != "revolute":
+            err.check(_fail, file, k, "type", "only revolute joints are supported", row["type"])
+            ok = False
         unknown = set(row) - _LINK_REQUIRED - _LINK_OPTIONAL
         if unknown:
-            _fail(file, k, sorted(unknown)[0], f"unknown key(s) {sorted(unknown)}; allowed: "
-                  f"{sorted(_LINK_REQUIRED | _LINK_OPTIONAL)}")
+            err.check(_fail, file, k, sorted(unknown)[0], f"unknown key(s) {sorted(unknown)}; allowed: "
+                      f"{sorted(_LINK_REQUIRED | _LINK_OPTIONAL)}")
+            ok = False
         missing = _LINK_REQUIRED - set(row)
         if missing:
-            _fail(file, k, sorted(missing)[0], f"missing key(s) {sorted(missing)}")
+            err.check(_fail, file, k, sorted(missing)[0], f"missing key(s) {sorted(missing)}")
+            ok = False
         if "notes" in row and not isinstance(row["notes"], str):
-            _fail(file, k, "notes", "must be a string", row["notes"])
-        kw = {key: row[key] for key in row if key != "notes"}
-        links.append(Link(**kw, _file=file, _index=k))
-    if "notes" in doc and not isinstance(doc["notes"], str):
-        _fail(file, None, "notes", "must be a string", doc["notes"])
+            err.check(_fail, file, k, "notes", "must be a string", row["notes"])
+        if ok:
+            kw = {key: row[key] for key in row if key not in ("notes", "type")}
+            link = err.check(lambda: Link(**kw, _file=file, _index=k))
+            if link is not None:
+                links.append(link)
+    err.raise_if_any(file)
     return Robot(name=doc["name"], source=doc["source"], convention=doc["convention"],
                  gravity=doc["gravity"], links=tuple(links), file=file)
 
@@ -448,10 +540,10 @@ def load_robot(name_or_path: str | os.PathLike) -> Robot:
     if not p.exists():
         raise RobotDataError(f"robot file {p} does not exist")
     try:
-        with open(p, "rb") as fh:
-            doc = tomllib.load(fh)
+        text = p.read_bytes().decode("utf-8-sig")          # a byte-order mark is accepted
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise RobotDataError(f"robot file {p}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
-        raise RobotDataError(f"robot file {p}: not a text file: {exc}") from None
+        raise RobotDataError(f"robot file {p}: not a UTF-8 text file: {exc}") from None
     return robot_from_dict(doc, file=str(p))

@@ -138,6 +138,22 @@ def test_cli_unwritable_output(tmp_path, capsys):
     assert "is a directory" in capsys.readouterr().err
 
 
+def test_cli_checks_the_output_before_deriving(tmp_path, capsys, monkeypatch):
+    """An unwritable -o PATH is reported before any derivation work (it took 27 s to learn it)."""
+    called = []
+    monkeypatch.setattr(codegen, "generate", lambda *a, **k: called.append(a))
+    for target in (tmp_path / "missing" / "m.py", tmp_path):
+        assert main(["derive", "puma600", "-o", str(target)]) == 2
+        assert capsys.readouterr().err.startswith("error: cannot write the module to")
+    if os.geteuid() != 0:          # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        assert main(["derive", "puma600", "-o", str(ro / "m.py")]) == 2
+        assert "Permission denied" in capsys.readouterr().err
+    assert called == []
+
+
 def test_no_half_written_module(tmp_path, monkeypatch):
     target = tmp_path / "m.py"
     target.write_text("# the previous module\n")

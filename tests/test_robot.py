@@ -174,3 +174,66 @@ def test_payload_makes_a_new_robot():
                                atol=1e-14)
     with pytest.raises(RobotDataError, match="payload mass"):
         r.with_payload(-1.0)
+
+
+def test_all_errors_of_a_file_at_once(tmp_path):
+    text = (GOOD.replace("mass = 2.0", "mass = -2.0").replace("d = 0.1", "d = nan")
+            .replace("a = 0.4", 'a = "0.4"').replace('source = "unit test"', 'source = "unit test"\ncolour = 1'))
+    p = write(tmp_path, text)
+    with pytest.raises(RobotDataError) as exc:
+        load_robot(p)
+    msg = str(exc.value)
+    assert msg.startswith(f"robot file {p}: 4 errors:")
+    assert len(exc.value.errors) == 4
+    for words in (["colour", "unknown"], ["link 1", "'d'", "finite"], ["link 1", "'mass'", "-2.0"],
+                  ["link 2", "'a'", "real number"]):
+        assert any(all(w in e for w in words) for e in exc.value.errors), (words, exc.value.errors)
+    assert all(str(p) in e for e in exc.value.errors)
+
+
+def test_massless_link_with_inertia_under_its_key(tmp_path):
+    text = GOOD.replace("mass = 1.0", 'mass = 0.0\nmassless_inertia = "a motor rotor whose mass sits in link 1"')
+    r = load_robot(write(tmp_path, text))
+    assert r.links[1].mass == 0.0 and r.links[1].inertia[2][2] == 0.02
+    assert robot_from_dict(r.as_dict()) == r
+    with pytest.raises(RobotDataError, match="'massless_inertia'.*non-empty string"):
+        load_robot(write(tmp_path, text.replace('"a motor rotor whose mass sits in link 1"', '" "'), "b.toml"))
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("mass = 2.0", "mass = 2000.0", ["link 1", "2000 kg", "grams"]),
+    ("com = [-0.25, 0.0, 0.0]", "com = [-250.0, 0.0, 0.0]", ["link 1", "250 m", "millimetres"]),
+    ("inertia = [[0.005, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.02]]",
+     "inertia = [[0.02, 0.011, 0.0], [0.011, 0.01, 0.0], [0.0, 0.0, 0.025]]", ["link 2", "I[0][1] = 0.011", "sign"]),
+])
+def test_implausible_values_warn_and_load(tmp_path, old, new, words):
+    from course_lib.robot import ImplausibleRobotWarning
+
+    assert old in GOOD
+    with pytest.warns(ImplausibleRobotWarning) as record:
+        r = load_robot(write(tmp_path, GOOD.replace(old, new, 1)))
+    assert r.n == 2 and len(record) == 1
+    for w in words:
+        assert w in str(record[0].message), (w, str(record[0].message))
+
+
+def test_shipped_robots_load_without_warnings():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for path in robot_files():
+            load_robot(path)
+
+
+def test_byte_order_mark_is_accepted(tmp_path):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
+    assert load_robot(p) == load_robot(write(tmp_path, GOOD))
+
+
+@pytest.mark.parametrize("line", ['type = "prismatic"', 'type = "spherical"', "type = 3"])
+def test_only_revolute_joints(tmp_path, line):
+    with pytest.raises(RobotDataError, match=r"link 2, field 'type': only revolute joints are supported"):
+        load_robot(write(tmp_path, GOOD.replace("a = 0.4", "a = 0.4\n" + line)))
+    assert load_robot(write(tmp_path, GOOD.replace("a = 0.4", 'a = 0.4\ntype = "revolute"'), "ok.toml")).n == 2

@@ -10,7 +10,7 @@ import pytest
 
 from course_lib import load_robot
 from course_lib.dynamics import gravity_vector, potential_energy
-from course_lib.kinematics import com_positions, link_frames
+from course_lib.kinematics import com_positions, link_frames, packed
 
 # ---- Son 1993, as printed (cgs) ----
 M6_G = 170.47                                   # PUMA_SPEC_DEF.h, gram
@@ -94,7 +94,7 @@ def test_irb140_joint_axes_constant_in_own_frame():
     """b_i = (R_i^0)^T R_{i-1}^0 z0 are constant (Hoifodt 5.1-5.7)."""
     r = load_robot("irb140")
     expected = np.array([[0, -1, 0], [0, 0, 1], [0, -1, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1.0]])
-    np.testing.assert_allclose(r.packed.axis, expected, atol=1e-15)
+    np.testing.assert_allclose(packed(r).axis, expected, atol=1e-15)
 
 
 def test_irb140_gravity_torque_eq_6_21():
