@@ -54,10 +54,16 @@ fraction of a second; a controller that declares itself stiff gets
 Failures
 --------
 Wrong input raises :class:`ValueError` naming the argument before anything is
-integrated.  A run that blows up (a non-finite state, a solver failure, the
-energy leaving ``energy_bound``) stops there: the result keeps the part
-computed so far, with ``success=False``, the stop time in ``t_events["stop"]``
-and a message saying when and why.
+integrated (also a fixed-step run longer than ``max_steps``).  A run that blows up
+(a non-finite state, a solver failure, the energy leaving ``energy_bound``, a joint
+faster than ``runaway_speed``, the step budget used up, the step size collapsing)
+stops there: the result keeps the part computed so far, with ``status = -1``,
+``success=False``, the stop time in ``t_events["stop"]`` and a message saying when
+and why.  An exception inside a torque function or controller comes out as
+:class:`TorqueFunctionError` with the time and the state.  Status codes follow
+``scipy.integrate.solve_ivp``: -1 failure, 0 ``t_final`` reached, 1 ended by
+``stop_when``; ``success = status >= 0``.  Nothing depends on the wall clock unless
+``wall_time_limit`` is given; a long run shows its progress and the time left.
 """
 from __future__ import annotations
 
@@ -75,7 +81,8 @@ from .integrators import (FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, 
                           rk4_step)
 
 __all__ = ["Controller", "SimulationResult", "BatchResult", "simulate", "simulate_batch", "METHODS",
-           "ADAPTIVE_METHODS", "FIXED_STEP_METHODS", "DEFAULT_TOLERANCES", "ENERGY_DRIFT_BOUNDS"]
+           "ADAPTIVE_METHODS", "FIXED_STEP_METHODS", "DEFAULT_TOLERANCES", "ENERGY_DRIFT_BOUNDS",
+           "TorqueFunctionError", "MAX_STEPS", "RUNAWAY_SPEED", "PROGRESS_AFTER"]
 
 ADAPTIVE_METHODS = ("RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA")
 METHODS = FIXED_STEP_METHODS + ADAPTIVE_METHODS
@@ -101,6 +108,12 @@ ENERGY_DRIFT_BOUNDS = {
     "semi_implicit": (10.0, 0.1),   # 0.030
     "euler": (10.0, 0.1),           # 0.069
 }
+#: A run shows its progress by itself once it has taken this long [s] (``progress=None``).
+PROGRESS_AFTER = 5.0
+#: Default bound on the integrator's steps: beyond it a run stops (status -1) instead of running on.
+MAX_STEPS = 2_000_000
+#: Default runaway speed [rad/s]: a joint faster than this (about 10,000 rpm) stops the run.
+RUNAWAY_SPEED = 1.0e3
 _STIFF_DEFAULT = "Radau"
 _NONSTIFF_DEFAULT = "LSODA"
 
@@ -133,10 +146,11 @@ class SimulationResult:
         ``K``, ``P`` (zero level at the base frame origin) and ``K + P`` [J] of
         the plant active at each time, from :mod:`course_lib.dynamics`.
     success : bool
-        True when the run reached ``t_final``.
+        ``status >= 0``: the run reached ``t_final`` or ``stop_when`` ended it.
     status : int
-        0 reached ``t_final``; 2 ended by ``stop_when``; 1 stopped by a check (non-finite state, energy
-        bound); -1 the integrator failed.
+        As scipy's ``solve_ivp``: 0 reached ``t_final``; 1 ended by ``stop_when`` (a terminal event);
+        -1 failed (the integrator failed, or a check stopped the run: non-finite state, energy bound,
+        runaway speed, step budget, collapsed step size); the message says when and why.
     message : str
     nfev : int
         Evaluations of the forward dynamics (midpoint: fixed-point iterations).
@@ -144,7 +158,7 @@ class SimulationResult:
         The integrator used.
     t_events : dict
         ``"plant_change"``: times at which the plant was switched;
-        ``"stop"``: the time a failed run stopped (empty on success).
+        ``"stop"``: the time a run stopped early (failure or ``stop_when``; empty otherwise).
     plants : tuple of (float, Robot)
         ``(t_start, robot)`` of each plant used, in order.
     controller_states : list
@@ -263,6 +277,11 @@ class _TorqueShapeError(ValueError):
     """A torque function or controller returned the wrong shape (bad input, never a blow-up)."""
 
 
+class TorqueFunctionError(RuntimeError):
+    """A torque function or a controller raised: the message gives the time and the state, the
+    original exception is its ``__cause__``."""
+
+
 class _Source:
     """A torque source normalised to the controller protocol, with shape checks."""
 
@@ -291,40 +310,86 @@ class _Source:
             self.kind = "constant"
             self._const = c
 
+    def _what(self):
+        return "controller output" if self.kind == "controller" else "torque function"
+
     def _check(self, tau, t):
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (self.n,):
-            what = "controller output" if self.kind == "controller" else "torque function"
-            raise _TorqueShapeError(f"torque: the {what} returned shape {tau.shape} at t = {t:g} s; expected ({self.n},)")
-        return tau
+        try:
+            arr = np.asarray(tau, dtype=float)
+        except (TypeError, ValueError):
+            raise _TorqueShapeError(f"torque: the {self._what()} returned {tau!r} ({type(tau).__name__}) at "
+                                    f"t = {t:g} s; expected numbers, an array of shape ({self.n},) [N m]") from None
+        if arr.shape != (self.n,):
+            raise _TorqueShapeError(f"torque: the {self._what()} returned shape {arr.shape} at t = {t:g} s; "
+                                    f"expected ({self.n},)")
+        return arr
+
+    def call(self, fn, t, q, qd, *state):
+        """``fn(t, q, qd[, state])`` checked; an exception inside it is wrapped with the time and state."""
+        try:
+            tau = fn(t, q, qd, *state)
+        except Exception as exc:
+            name = getattr(fn, "__qualname__", type(fn).__name__)
+            raise TorqueFunctionError(
+                f"torque: the {'controller' if self.kind == 'controller' else 'torque function'} {name} raised {type(exc).__name__}: {exc} at t = {t:.6g} s, "
+                f"q = {np.asarray(q).tolist()} rad, qd = {np.asarray(qd).tolist()} rad/s") from exc
+        return self._check(tau, t)
+
+    def call_update(self, t, q, qd, state):
+        """The sampled controller's next state; an exception inside is wrapped with the time and state."""
+        try:
+            return self.controller.update(t, q, qd, state)
+        except Exception as exc:
+            raise TorqueFunctionError(
+                f"torque: the controller's update raised {type(exc).__name__}: {exc} at t = {t:.6g} s, "
+                f"q = {np.asarray(q).tolist()} rad, qd = {np.asarray(qd).tolist()} rad/s") from exc
 
     def continuous(self, t, q, qd, state=None):
         if self.kind in ("zero", "constant"):
             return self._const
         if self.kind == "function":
-            return self._check(self._f(t, q, qd), t)
-        return self._check(self.controller.output(t, q, qd, state), t)
+            return self.call(self._f, t, q, qd)
+        return self.call(self.controller.output, t, q, qd, state)
 
 
 class _Progress:
-    """A plain text progress bar on stderr (works in a terminal and in a notebook)."""
+    """A plain text progress bar on stderr with the time left (works in a terminal and in a notebook).
+
+    ``enabled``: True shows it from the start, False never, None (the default of :func:`simulate`)
+    once a run has taken :data:`PROGRESS_AFTER` seconds.  The wall clock only decides what is
+    shown, never what is computed.
+    """
 
     def __init__(self, enabled, total, label="simulate"):
+        self.mode = enabled
         self.enabled = bool(enabled)
         self.total = float(total)
         self.label = label
         self.last = -1
+        self.start = _time.perf_counter()
+        self.next_check = 0
         if self.enabled:
             self.update(0.0)
 
     def update(self, done):
         if not self.enabled:
-            return
-        pct = int(100 * min(max(done / self.total, 0.0), 1.0))
+            if self.mode is not None:
+                return
+            self.next_check -= 1
+            if self.next_check > 0:
+                return
+            self.next_check = 200
+            if _time.perf_counter() - self.start < PROGRESS_AFTER:
+                return
+            self.enabled = True
+        frac = min(max(done / self.total, 0.0), 1.0)
+        pct = int(100 * frac)
         if pct != self.last:
             self.last = pct
             bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
-            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}%")
+            elapsed = _time.perf_counter() - self.start
+            left = f", about {elapsed * (1 - frac) / frac:.0f} s left" if frac > 0 else ""
+            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% ({elapsed:.0f} s{left})   ")
             sys.stderr.flush()
 
     def close(self):
@@ -426,7 +491,7 @@ def _energy_check(bound, E0, plant, q, qd, t):
     E = K + P
     lo, hi = bound(E0)
     if not (lo <= E <= hi):
-        raise _Stop(t, 1, f"energy left energy_bound at t = {t:.6g} s: E = {E:.9g} J outside "
+        raise _Stop(t, -1, f"energy left energy_bound at t = {t:.6g} s: E = {E:.9g} J outside "
                           f"[{lo:.9g}, {hi:.9g}] J (E0 = {E0:.9g} J)")
 
 
@@ -434,18 +499,47 @@ def _stop_check(stop_when, t, q, qd, rec, recorded):
     if stop_when is not None and stop_when(t, q, qd):
         if not recorded:
             rec.add(t, q, qd)
-        raise _Stop(t, 2, f"stop_when returned True at t = {t:.6g} s")
+        raise _Stop(t, 1, f"stop_when returned True at t = {t:.6g} s")
 
 
-def _finite_check(t, q, qd, plant=None):
+def _finite_check(t, q, qd, plant=None, speed=None):
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
         why = f" ({plant.last_error})" if plant is not None and plant.last_error else ""
-        raise _Stop(t, 1, f"the state became non-finite (nan or inf) at t = {t:.6g} s{why}")
+        raise _Stop(t, -1, f"the state became non-finite (nan or inf) at t = {t:.6g} s{why}")
+    if speed is not None:
+        k = int(np.argmax(np.abs(qd)))
+        if abs(qd[k]) > speed:
+            raise _Stop(t, -1, f"runaway: joint {k + 1} reached {qd[k]:.4g} rad/s at t = {t:.6g} s, beyond "
+                               f"runaway_speed = {speed:g} rad/s (a torque far too large for the arm?)")
+
+
+class _Budget:
+    """The step budget and the optional wall-clock limit of one run, and the runaway speed."""
+
+    def __init__(self, max_steps, wall_time_limit, runaway_speed, t_final):
+        self.max_steps = max_steps
+        self.steps = 0
+        self.wall_limit = wall_time_limit
+        self.wall0 = _time.perf_counter()
+        self.speed = runaway_speed
+        self.min_step = 1e-12 * max(t_final, 1.0)
+        self.t_final = t_final
+
+    def step(self, t, more=True):
+        """Count one step that ended at t (recorded); stop when the budget is used up and more are needed."""
+        self.steps += 1
+        if self.steps >= self.max_steps and more:
+            raise _Stop(t, -1, f"the step budget max_steps = {self.max_steps} was used up at t = {t:.6g} s "
+                               "(raise max_steps for a longer run)")
+        if self.wall_limit is not None and self.steps % 64 == 0 \
+                and _time.perf_counter() - self.wall0 > self.wall_limit:
+            raise _Stop(t, -1, f"wall_time_limit = {self.wall_limit:g} s reached at t = {t:.6g} s")
 
 
 def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, atol=None, dt=None,
-             t_eval=None, dynamics=None, plant_changes=(), energy_bound=None, progress=False,
-             midpoint_tol=1e-13, stop_when=None) -> SimulationResult:
+             t_eval=None, dynamics=None, plant_changes=(), energy_bound=None, progress=None,
+             midpoint_tol=1e-13, stop_when=None, max_steps=MAX_STEPS, runaway_speed=RUNAWAY_SPEED,
+             wall_time_limit=None) -> SimulationResult:
     """Integrate the arm from ``(q0, qd0)`` for ``t_final`` seconds.
 
     Parameters
@@ -483,15 +577,25 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     energy_bound : float or (float, float), optional
         Stop when the energy leaves ``[E0 - b, E0 + b]`` (a float ``b`` [J]) or
         ``[lo, hi]`` [J]; checked after every step.
-    progress : bool
-        Show a text progress bar.
+    progress : bool or None
+        Show a text progress bar with the time left: True always, False never, None (default)
+        once the run has taken ``PROGRESS_AFTER`` seconds.
     midpoint_tol : float
         Tolerance of the implicit-midpoint fixed-point iteration.
     stop_when : callable, optional
         ``stop_when(t, q, qd) -> bool``, checked after every step; when it
-        returns True the run ends there with ``status = 2`` and
+        returns True the run ends there with ``status = 1`` and
         ``success = True`` (e.g. stop once the arm has fallen, to skip the
         expensive whirling that follows).
+    max_steps : int
+        Step budget (default ``MAX_STEPS``): a fixed-step run that needs more is refused before it
+        starts, an adaptive run that uses them up stops there (status -1, the time in the message).
+    runaway_speed : float or None
+        Stop (status -1) when a joint turns faster than this [rad/s] (default ``RUNAWAY_SPEED``,
+        about 10,000 rpm); None: no bound.
+    wall_time_limit : float or None
+        Stop (status -1) after this many seconds of computing.  Off by default: a result must not
+        depend on the machine's speed.
 
     Returns
     -------
@@ -500,7 +604,11 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     Raises
     ------
     ValueError
-        Bad input (names the argument and value), before integrating.
+        Bad input (names the argument and value), before integrating; a torque function or
+        controller output that is not ``n`` numbers (names which and when).
+    TorqueFunctionError
+        A torque function or controller raised; the message gives the time and the state, the
+        original exception is chained.
 
     Examples
     --------
@@ -536,6 +644,16 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
         t_eval = np.minimum(t_eval, t_final)
     if fixed and dt is None:
         dt = src.dt if src.dt is not None else DEFAULT_DT
+    max_steps = int(max_steps)
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
+    if runaway_speed is not None:
+        runaway_speed = _positive(runaway_speed, "runaway_speed")
+    if wall_time_limit is not None:
+        wall_time_limit = _positive(wall_time_limit, "wall_time_limit")
+    if fixed and t_final / dt > max_steps:
+        raise ValueError(f"t_final = {t_final:g} s at dt = {dt:g} s takes {t_final / dt:.3g} steps, more than "
+                         f"max_steps = {max_steps}; raise max_steps (or dt) for such a run")
     if fixed and src.dt is not None:
         ratio = src.dt / dt
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1) or round(ratio) < 1:
@@ -587,6 +705,7 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     held = None
     sample_k = 0
     bar = _Progress(progress, t_final)
+    budget = _Budget(max_steps, wall_time_limit, runaway_speed, t_final)
     wall0 = _time.perf_counter()
 
     try:
@@ -599,10 +718,11 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
                 models.append(plant.model)
             # sample at a?
             if sample_k < n_samples and abs(sample_times[sample_k] - a) <= 1e-12 * max(t_final, 1.0):
-                held = src._check(src.controller.output(a, q, qd, state), a)
+                held = src.call(src.controller.output, a, q, qd, state)
                 tau_samples.append(held)
                 _finite_check(a, held, held)
-                state = src.controller.update(a, q, qd, state) if hasattr(src.controller, "update") else state
+                if hasattr(src.controller, "update"):
+                    state = src.call_update(a, q, qd, state)
                 controller_states.append(state)
                 sample_k += 1
             if held is not None:
@@ -613,13 +733,13 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
                 tau_fn = src.continuous
             if fixed:
                 q, qd = _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec,
-                                       t_eval is None, bound, E0, bar, midpoint_tol, counter, stop_when)
+                                       t_eval is None, bound, E0, bar, midpoint_tol, counter, stop_when, budget)
                 if t_eval is not None and eval_pos < len(t_eval) and abs(t_eval[eval_pos] - b) <= 1e-9 * max(dt, 1e-300) + 1e-12 * t_final:
                     rec.add(t_eval[eval_pos], q, qd)
                     eval_pos += 1
             else:
                 q, qd, eval_pos = _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec,
-                                                    t_eval, eval_pos, bound, E0, bar, counter, stop_when)
+                                                    t_eval, eval_pos, bound, E0, bar, counter, stop_when, budget)
     except _Stop as stop:
         status, message, t_stop = stop.status, stop.message, stop.t
     finally:
@@ -651,16 +771,15 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
             K[rows] = model.kinetic_energy(Q[rows], QD[rows])
             P[rows] = model.potential_energy(Q[rows])
     events = {"plant_change": np.array(switch_times), "stop": np.array([] if t_stop is None else [t_stop])}
-    if status == 2:
-        events["stop"] = np.array([t_stop])
-    return SimulationResult(t=t_out, q=Q, qd=QD, tau=TAU, kinetic=K, potential=P, success=status in (0, 2),
+    return SimulationResult(t=t_out, q=Q, qd=QD, tau=TAU, kinetic=K, potential=P, success=status >= 0,
                             status=status, message=message, nfev=int(counter[0]), method=method, t_events=events,
                             plants=tuple(plants), controller_states=controller_states,
                             t_samples=sample_times[:len(tau_samples)], tau_samples=tau_samples_arr,
                             rtol=rtol, atol=atol, dt=dt, wall_time=wall)
 
 
-def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bound, E0, bar, midpoint_tol, counter, stop_when=None):
+def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bound, E0, bar, midpoint_tol, counter,
+                   stop_when, budget):
     L = b - a
     ratio = L / dt
     nsteps = max(1, int(round(ratio)) if abs(ratio - round(ratio)) < 1e-6 else math.ceil(ratio))
@@ -685,17 +804,19 @@ def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bo
         except (MidpointDidNotConverge, np.linalg.LinAlgError) as err:
             raise _Stop(t, -1, f"integrator failed at t = {t:.6g} s: {err}") from None
         counter[0] += nf
-        _finite_check(t1, q1, qd1, plant)
+        _finite_check(t1, q1, qd1, plant, budget.speed)
         _energy_check(bound, E0, plant, q1, qd1, t1)
         q, qd = q1, qd1
         if record_steps:
             rec.add(t1, q, qd)
         bar.update(t1)
         _stop_check(stop_when, t1, q, qd, rec, record_steps)
+        budget.step(t1, more=t1 < budget.t_final)
     return q, qd
 
 
-def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eval, eval_pos, bound, E0, bar, counter, stop_when=None):
+def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eval, eval_pos, bound, E0, bar, counter,
+                      stop_when, budget):
     n = q.size
 
     def fun(t, y):
@@ -710,15 +831,18 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
         with np.errstate(all="ignore"):
             try:
                 msg = solver.step()
-            except _TorqueShapeError:
+            except (_TorqueShapeError, TorqueFunctionError):
                 raise
             except (np.linalg.LinAlgError, ValueError) as err:   # e.g. a non-finite Jacobian in Radau/BDF
                 raise _Stop(t_old, -1, f"integrator {method} failed at t = {t_old:.6g} s: {err}") from None
         if solver.status == "failed":
             raise _Stop(solver.t, -1, f"integrator {method} failed at t = {solver.t:.6g} s: {msg}")
         y = solver.y
-        _finite_check(solver.t, y[:n], y[n:], plant)
+        _finite_check(solver.t, y[:n], y[n:], plant, budget.speed)
         _energy_check(bound, E0, plant, y[:n], y[n:], solver.t)
+        if solver.status == "running" and solver.step_size is not None and solver.step_size < budget.min_step:
+            raise _Stop(solver.t, -1, f"the step size of {method} collapsed to {solver.step_size:.3g} s at "
+                                      f"t = {solver.t:.6g} s (a runaway or a singularity of the dynamics)")
         if t_eval is None:
             rec.add(solver.t, y[:n], y[n:])
         else:
@@ -735,6 +859,7 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
                 eval_pos += 1
         bar.update(solver.t)
         _stop_check(stop_when, solver.t, y[:n], y[n:], rec, t_eval is None)
+        budget.step(solver.t, more=solver.t < budget.t_final)
     y = solver.y
     return y[:n].copy(), y[n:].copy(), eval_pos
 

@@ -152,7 +152,7 @@ def test_sampled_pd_holds_torque_and_needs_a_short_period(irb140):
     np.testing.assert_allclose(res.tau_samples[0], ctrl.output(0.0, np.zeros(6), np.zeros(6), None))
     slow = PDGravityCompensation(irb140, KP, KD, q_ref, dt=1e-3)      # Ts |lambda| = 15: unstable
     res = simulate(irb140, q0, np.zeros(6), 0.05, torque=slow, method="rk4", dt=1e-4)
-    assert not res.success and "non-finite" in res.message
+    assert not res.success and res.status == -1 and "runaway: joint" in res.message    # caught before inf
     with pytest.raises(ValueError, match="dt must be None"):
         PDGravityCompensation(irb140, KP, KD, q_ref, dt=-1.0)
 

@@ -6,7 +6,7 @@ import pytest
 
 from course_lib import dynamics as dyn
 from course_lib import load_robot
-from course_lib.simulate import (ENERGY_DRIFT_BOUNDS, Controller, SimulationResult, simulate,
+from course_lib.simulate import (ENERGY_DRIFT_BOUNDS, Controller, SimulationResult, TorqueFunctionError, simulate,
                                  simulate_batch)
 
 SLOW_DEFAULT_RUNS = {"RK23", "BDF", "Radau", "midpoint"}
@@ -184,7 +184,7 @@ def test_blow_up_stops_with_partial_result(pendulum):
         return np.array([np.nan, 0.0]) if t > 0.3 else np.zeros(2)
 
     res = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 1.0, tau, method="rk4", dt=1e-3)
-    assert not res.success and res.status == 1
+    assert not res.success and res.status == -1
     assert "non-finite" in res.message and "t = 0.301" in res.message
     assert res.t[-1] == pytest.approx(0.3, abs=1e-9) and np.all(np.isfinite(res.q))
     np.testing.assert_allclose(res.t_events["stop"], [0.301])
@@ -192,7 +192,7 @@ def test_blow_up_stops_with_partial_result(pendulum):
 
 def test_energy_bound_stops_the_run(pendulum):
     res = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 2.0, [5.0, 0.0], method="RK45", energy_bound=1.0)
-    assert not res.success and res.status == 1 and "energy_bound" in res.message
+    assert not res.success and res.status == -1 and "energy_bound" in res.message
     assert abs(res.energy[-1] - res.energy[0]) <= 1.0 < 2.0
     assert 0 < res.t_events["stop"][0] < 2.0
 
@@ -327,7 +327,7 @@ def test_batch_threshold_time_and_chunks(pendulum):
 def test_stop_when_ends_a_successful_run(pendulum):
     res = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 5.0, method="rk4", dt=1e-3,
                    stop_when=lambda t, q, qd: abs(q[0] - 0.2) > 0.5)
-    assert res.success and res.status == 2 and "stop_when" in res.message
+    assert res.success and res.status == 1 and "stop_when" in res.message
     assert abs(res.q[-1, 0] - 0.2) > 0.5 and abs(res.q[-2, 0] - 0.2) <= 0.5
     assert res.t_events["stop"][0] == res.t[-1] < 5.0
 
@@ -338,3 +338,87 @@ def test_progress_bar_is_plain_text(pendulum, capsys):
     assert res.success and "100%" in err and err.endswith("\n")
     batch = simulate_batch(pendulum, [[0.2, 0.1]], [0.0, 0.0], 0.1, 1e-2, progress=True)
     assert "simulate_batch" in capsys.readouterr().err and batch.q.shape == (1, 2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Runaways, budgets and torque functions that misbehave: stopped with when and why
+# ---------------------------------------------------------------------------------------------
+
+def test_huge_torque_is_a_runaway_not_minutes_of_silence(pendulum):
+    """1e6 N m on a 2 kg arm: the run stops at the runaway speed, after a few steps, saying when."""
+    for method in ("RK45", "rk4"):
+        res = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 10.0, [1e6, 1e6], method=method)
+        assert res.status == -1 and not res.success
+        assert res.message.startswith("runaway: joint") and "rad/s at t = " in res.message
+        assert res.t_events["stop"][0] < 0.1 and len(res.t) < 2000
+        assert np.all(np.abs(res.qd[:-1]) <= 1e3)
+    ok = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.01, [1e6, 1e6], method="rk4", dt=1e-4, runaway_speed=None)
+    assert ok.success and np.max(np.abs(ok.qd)) > 1e3        # the bound is the only thing that stopped it
+
+
+def test_step_budget(pendulum):
+    with pytest.raises(ValueError, match=r"t_final = 1e\+09 s at dt = 0.001 s takes 1e\+12 steps, more than max_steps"):
+        simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 1e9, method="rk4")
+    res = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 1e9, method="RK45", max_steps=500)
+    assert res.status == -1 and "step budget max_steps = 500 was used up at t = " in res.message
+    assert len(res.t) == 501 and res.t_events["stop"][0] == res.t[-1]
+    assert simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.5, method="rk4", dt=1e-3, max_steps=500).success
+
+
+def test_no_wall_clock_by_default_and_an_optional_limit(pendulum):
+    a = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.3, method="RK45")
+    b = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.3, method="RK45", wall_time_limit=3600.0)
+    assert a.success and np.array_equal(a.q, b.q)
+    tiny = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 1e6, method="RK45", wall_time_limit=1e-9)
+    assert tiny.status == -1 and "wall_time_limit" in tiny.message
+
+
+def test_progress_shows_the_time_left(pendulum, capsys):
+    simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.2, method="rk4", progress=True)
+    err = capsys.readouterr().err
+    assert "100%" in err and "s left" in err
+    simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.2, method="rk4")          # short: silent by default
+    assert capsys.readouterr().err == ""
+
+
+def test_exception_in_a_torque_function_names_time_and_state(pendulum):
+    def torque(t, q, qd):
+        if t > 0.05:
+            raise KeyError("gain table")
+        return np.zeros(2)
+
+    for method in ("rk4", "RK45", "Radau"):
+        with pytest.raises(TorqueFunctionError, match=r"torque function .*torque raised KeyError: 'gain table' at "
+                                                      r"t = 0\.05\d* s, q = \[.*\] rad, qd = \[.*\] rad/s") as exc:
+            simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.2, torque, method=method)
+        assert isinstance(exc.value.__cause__, KeyError)
+
+    class Broken:
+        dt = 0.01
+
+        def output(self, t, q, qd, state):
+            return np.zeros(2)
+
+        def update(self, t, q, qd, state):
+            raise ZeroDivisionError("division by zero")
+
+    with pytest.raises(TorqueFunctionError, match=r"controller's update raised ZeroDivisionError.* at t = 0 s"):
+        simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.2, Broken(), method="rk4")
+
+
+def test_torque_function_returning_a_string_says_which(pendulum):
+    for method in ("rk4", "RK45"):
+        with pytest.raises(ValueError, match=r"torque: the torque function returned 'zero' \(str\) at t = 0 s; "
+                                             r"expected numbers, an array of shape \(2,\)"):
+            simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 0.2, lambda t, q, qd: "zero", method=method)
+
+
+def test_collapsing_step_size_stops_the_run(pendulum):
+    """A torque that grows without bound as t -> 0.3 s: the adaptive step shrinks towards zero; the
+    run stops at the singularity with the reason instead of creeping on."""
+    def torque(t, q, qd):
+        return np.array([1.0 / (0.3 - t) ** 2, 0.0]) if t < 0.3 else np.zeros(2)
+
+    res = simulate(pendulum, [0.1, 0.2], [0.0, 0.0], 1.0, torque, method="RK45", runaway_speed=None)
+    assert res.status == -1 and "step size of RK45 collapsed" in res.message
+    assert res.t_events["stop"][0] == pytest.approx(0.3, abs=1e-6)
