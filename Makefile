@@ -36,13 +36,15 @@ venv: $(VENV_CFG)
 
 $(RUNTIME_STAMP): pyproject.toml | $(VENV_CFG)
 	@start=$$(date +%s); \
-	$(BIN)/python -m pip install -e . && \
+	$(BIN)/python -m pip install -e ".[lab]" && \
+	$(BIN)/python -m course_lib warm && \
 	touch $@ && \
 	echo "[time] install runtime deps: $$(( $$(date +%s) - start )) s"
 
 $(DEV_STAMP): pyproject.toml | $(VENV_CFG)
 	@start=$$(date +%s); \
 	$(BIN)/python -m pip install -e ".[dev]" && \
+	$(BIN)/python -m course_lib warm && \
 	touch $@ $(RUNTIME_STAMP) && \
 	echo "[time] install dev deps: $$(( $$(date +%s) - start )) s"
 

@@ -9,4 +9,4 @@ dependencies:
   - python=3.11
   - pip
   - pip:
-      - -e .
+      - -e .[lab]

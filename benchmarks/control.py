@@ -18,15 +18,14 @@ This script times, in one process and side by side:
 
 Usage: ``python benchmarks/control.py [--explicit-all] [--no-stc]``.
 
-``python benchmarks/control.py --regenerate-stc`` instead rewrites the seed table
-``data/stc/seed_table.csv`` (every reading of ``course_lib.adaptive.TABLE_READINGS``,
+``python -m course_lib regenerate stc`` rewrites the seed table
+``course_lib/data/stc/seed_table.csv`` (every reading of ``course_lib.adaptive.TABLE_READINGS``,
 Tests 1-3, seeds 0-19; a few minutes) that notebook 07 loads;
 ``tests/test_adaptive.py`` recomputes some of its rows.
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import time
 from pathlib import Path
@@ -34,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from course_lib import load_robot
-from course_lib.adaptive import SEED_TABLE_PATH, TABLE_READINGS, run_son_test, seed_table, write_seed_table
+from course_lib.adaptive import run_son_test
 from course_lib.controllers import PDGravityCompensation, settling_time
 from course_lib.simulate import simulate
 
@@ -59,39 +58,18 @@ def _run(robot, q0, q_ref, **kw):
 
 
 def _generated_modules():
-    """The generated IRB 140 modules (``python -m course_lib derive``; precomputed in ``data/derived``)."""
-    folder = Path(__file__).resolve().parents[1] / "data" / "derived"
-    if importlib.util.find_spec("course_lib.codegen") is None or not folder.is_dir():
-        return {}
-    from course_lib.codegen import METHODS, derived_name
-    mods = {}
-    for method in METHODS:
-        path = folder / derived_name("irb140", method)
-        if path.is_file():
-            spec = importlib.util.spec_from_file_location(f"generated_irb140_{method.replace('-', '_')}", path)
-            mod = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-            mods[method] = mod
-    return mods
+    """The generated IRB 140 modules of both routes (precomputed in the package data)."""
+    from course_lib import codegen
+
+    robot = load_robot("irb140")
+    return {method: codegen.module_for(robot, method) for method in codegen.METHODS}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--explicit-all", action="store_true", help="time the explicit solver on all three runs")
     ap.add_argument("--no-stc", action="store_true", help="skip Son's self-tuning runs")
-    ap.add_argument("--regenerate-stc", action="store_true", help="rewrite data/stc/seed_table.csv and exit")
     args = ap.parse_args(argv)
-    if args.regenerate_stc:
-        out = SEED_TABLE_PATH
-        out.parent.mkdir(parents=True, exist_ok=True)
-        rows = []
-        for name in TABLE_READINGS:
-            t0 = time.perf_counter()
-            rows += seed_table(name, tests=(1, 2, 3), seeds=range(20))
-            print(f"{name}: 60 runs in {time.perf_counter() - t0:.1f} s", flush=True)
-        write_seed_table(rows, out)
-        print(f"wrote {len(rows)} rows to {out}")
-        return
     robot = load_robot("irb140")
     simulate(robot, np.zeros(6), np.zeros(6), 0.01, torque=PDGravityCompensation(robot, KP, KD, np.zeros(6)))  # JIT warm-up
     print("Hoifodt 2011 Table 7.1, closed loop (PD + gravity compensation, 5 s simulated)")

@@ -35,17 +35,15 @@ Usage: ``python benchmarks/simulate.py [--repeats 5] [-N 10000] [--batch-dt 0.01
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import resource
 import statistics
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
+import course_lib
 from course_lib import dynamics as dyn
 from course_lib import load_robot
 from course_lib.simulate import simulate, simulate_batch
@@ -58,9 +56,9 @@ class PinocchioDynamics:
     """``forward_dynamics(q, qd, tau)`` by Pinocchio's articulated-body algorithm (single states)."""
 
     def __init__(self, robot):
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
         import pinocchio as pin
-        from pinocchio_ref import to_pinocchio
+
+        from course_lib.pinocchio_model import to_pinocchio
 
         self._pin = pin
         self.model = to_pinocchio(robot)
@@ -71,45 +69,11 @@ class PinocchioDynamics:
                              np.asarray(tau, float)).copy()
 
 
-class NumpyDynamics:
-    """course_lib's numpy reference behind the robot-free interface."""
-
-    def __init__(self, robot):
-        self.robot = robot
-
-    def forward_dynamics(self, q, qd, tau):
-        return dyn.forward_dynamics(self.robot, q, qd, tau, impl="numpy")
-
-
 def _generated_modules(robot):
-    """Generated dynamics modules, if the code generator exists (``python -m course_lib derive``).
+    """The robot's generated dynamics modules of both routes (precomputed for the shipped robots)."""
+    from course_lib import codegen
 
-    Uses ``course_lib.codegen.generated_modules(name)`` when present, else
-    ``course_lib.codegen.generate(robot, method)`` for each method, written to a
-    temporary directory and imported (what ``python -m course_lib derive`` writes).
-    """
-    if importlib.util.find_spec("course_lib.codegen") is None:
-        return {}
-    import course_lib.codegen as cg
-    finder = getattr(cg, "generated_modules", None)
-    if callable(finder):
-        return finder(robot.name)
-    generate = getattr(cg, "generate", None)
-    if not callable(generate):
-        return {}
-    folder = Path(tempfile.mkdtemp(prefix="course_lib_generated_"))
-    mods = {}
-    for method in getattr(cg, "METHODS", ("newton-euler", "lagrange")):
-        t0 = time.perf_counter()
-        gen = generate(robot, method)
-        path = folder / f"{robot.name}_{method.replace('-', '_')}.py"
-        path.write_text(gen.source, encoding="utf-8")
-        spec = importlib.util.spec_from_file_location(path.stem, path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        print(f"generated {method} module: derivation and code generation {time.perf_counter() - t0:.1f} s")
-        mods[method] = module
-    return mods
+    return {method: codegen.module_for(robot, method) for method in codegen.METHODS}
 
 
 def _time(fn, repeats):
@@ -160,7 +124,7 @@ def main(argv=None):
         wall_pin, res_pin = _time(lambda: run(dynamics=pin_dyn), args.repeats)
         rows.append(("Pinocchio aba (same integrator)", wall_pin, res_pin))
     if not args.skip_numpy:
-        wall_np, res_np = _time(lambda: run(dynamics=NumpyDynamics(robot)), 1)
+        wall_np, res_np = _time(lambda: run(dynamics=course_lib.compile(robot, "numpy")), 1)
         rows.append(("course_lib numpy reference (1 run)", wall_np, res_np))
     mods = {} if args.no_generated else _generated_modules(robot)
     for label, mod in mods.items():

@@ -29,18 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from course_lib import codegen, dynamics, load_robot  # noqa: E402
+from course_lib import codegen, dynamics, load_robot
 
 ROBOTS = ("puma600", "irb140")
 METHODS = ("newton-euler", "lagrange")
 TIME_TARGET = {"newton-euler": 10.0, "lagrange": 30.0}
 
 _MEMORY_SCRIPT = """
-import resource, sys
-sys.path.insert(0, {root!r})
+import resource
 from course_lib import codegen, load_robot
 codegen.generate(load_robot({name!r}), {method!r})
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
@@ -48,7 +44,7 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
 def _peak_memory_mb(name, method):
-    out = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT.format(root=str(ROOT), name=name, method=method)],
+    out = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT.format(name=name, method=method)],
                          capture_output=True, text=True, check=True)
     return int(out.stdout.split()[-1]) / 1024.0          # ru_maxrss is in KiB on Linux
 

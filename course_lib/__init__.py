@@ -1,6 +1,6 @@
 """course_lib: the library behind the robot-dynamics course.
 
-Robots are data (:mod:`course_lib.robot`, files in ``data/robots``); kinematics
+Robots are data (:mod:`course_lib.robot`, files in ``course_lib/data/robots``); kinematics
 (:mod:`course_lib.kinematics`) and numeric dynamics (:mod:`course_lib.dynamics`)
 take one state or a batch.  SI units and radians everywhere; notation in
 ``docs/notation.md``.
@@ -30,11 +30,11 @@ viz, widgets, plotting
 exercises, grading
                 exercise checks; ``python -m course_lib release|grade``
 """
-from . import dynamics, kinematics
+from . import dynamics, kinematics, resources
 from .model import Model, compile
 from .robot import Link, Robot, RobotDataError, load_robot, robot_files
 
 __version__ = "0.1.0"
 
 __all__ = ["Link", "Robot", "RobotDataError", "load_robot", "robot_files", "kinematics", "dynamics",
-           "compile", "Model", "__version__"]
+           "compile", "Model", "resources", "__version__"]

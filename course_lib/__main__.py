@@ -6,6 +6,15 @@ derive ROBOT --method newton-euler|lagrange -o MODULE.py
     Derive the dynamics of a robot file symbolically and write a standalone numpy module
     (:mod:`course_lib.codegen`); prints the operation counts and the time taken.
 
+regenerate [WHAT ...]
+    Rewrite the generated package data: ``derived`` (the generated dynamics modules and their
+    summary), ``stc`` (Son's self-tuning-controller seed table), ``identification`` (the exciting
+    trajectories), ``errata`` (the effect columns of Son's errata table; needs the thesis text in
+    ``$COURSE_SEEDS_DIR``); default all four.  The one way to regenerate them.
+warm
+    Compile the numba kernels once into their on-disk cache (``make`` runs it after installing), so
+    that a fresh kernel's first dynamics call takes milliseconds, not seconds.
+
 release DIR
     Write the student release of the notebooks into DIR (:mod:`course_lib.grading`).
 grade DIR
@@ -56,6 +65,75 @@ def _cmd_derive(args) -> int:
     return 0
 
 
+def _regenerate_derived():
+    from . import codegen
+
+    summary = codegen.write_derived(codegen.derived_dir())
+    return f"{len(summary)} modules and summary.json in {codegen.derived_dir()}"
+
+
+def _regenerate_stc():
+    from .adaptive import SEED_TABLE_PATH, TABLE_READINGS, seed_table, write_seed_table
+
+    rows = []
+    for name in TABLE_READINGS:
+        rows += seed_table(name, tests=(1, 2, 3), seeds=range(20))
+    write_seed_table(rows, SEED_TABLE_PATH)
+    return f"{len(rows)} rows in {SEED_TABLE_PATH}"
+
+
+def _regenerate_identification():
+    from .identification import write_excitation
+
+    out = [write_excitation(name) for name in ("irb140", "puma600")]
+    return "; ".join(f"{path.name} (condition number {cond:.1f})" for path, cond in out)
+
+
+def _regenerate_errata():
+    from . import son_closed_form
+
+    try:
+        return f"{son_closed_form.write_errata(None)}"
+    except FileNotFoundError as exc:
+        raise CommandError(str(exc)) from None
+
+
+#: What ``regenerate`` can rewrite, in its order.
+REGENERATE = {"derived": _regenerate_derived, "stc": _regenerate_stc,
+              "identification": _regenerate_identification, "errata": _regenerate_errata}
+
+
+def _cmd_regenerate(args) -> int:
+    unknown = [w for w in args.what if w not in REGENERATE]
+    if unknown:
+        raise CommandError(f"regenerate: unknown {unknown}; choose from {', '.join(REGENERATE)}")
+    for what in args.what or list(REGENERATE):
+        t0 = time.perf_counter()
+        done = REGENERATE[what]()
+        print(f"regenerated {what}: {done} ({time.perf_counter() - t0:.1f} s)", flush=True)
+    return 0
+
+
+def _cmd_warm(args) -> int:
+    import numpy as np
+
+    from .model import compile, default_backend
+    from .robot import load_robot
+
+    if default_backend() != "numba":
+        print("numba is not installed: nothing to compile (the numpy backend needs no warming)")
+        return 0
+    t0 = time.perf_counter()
+    model = compile(load_robot("puma600"), "numba")
+    z = np.zeros(model.n)
+    for q in (z, np.zeros((2, model.n))):
+        model.inverse_dynamics(q, q, q)
+        model.mass_matrix(q)
+        model.forward_dynamics(q, q, q)
+    print(f"numba kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with one sub-parser per command."""
     parser = argparse.ArgumentParser(prog="python -m course_lib",
@@ -71,6 +149,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="derivation route (default: newton-euler)")
     d.add_argument("-o", "--output", required=True, help="path of the module to write (.py)")
     d.set_defaults(func=_cmd_derive)
+    r = sub.add_parser("regenerate", help="rewrite the generated package data",
+                       description="Rewrite the generated files of the package data (default: all).")
+    r.add_argument("what", nargs="*", metavar="WHAT", help=f"one or more of {', '.join(REGENERATE)} (default: all)")
+    r.set_defaults(func=_cmd_regenerate)
+    w = sub.add_parser("warm", help="compile the numba kernels into their cache")
+    w.set_defaults(func=_cmd_warm)
     from .grading import add_commands
     add_commands(sub)
     return parser

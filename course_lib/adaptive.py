@@ -38,6 +38,7 @@ from typing import Optional
 import numpy as np
 
 from . import dynamics as _dyn
+from .resources import data_path
 from .trajectories import SinusoidalVelocity, as_trajectory
 
 __all__ = ["rls_update", "RecursiveLeastSquares", "simo_control_law", "decoupled_control_law",
@@ -544,8 +545,8 @@ TABLE_READINGS = ("R*", "q0=0 Dii", "0.8Hz T12", "R* regressor U", "R* no predic
                   "R* full B0", "R* no payload", "R* projection no payload")
 
 
-#: The committed seed table (``python benchmarks/control.py --regenerate-stc`` rewrites it).
-SEED_TABLE_PATH = Path(__file__).resolve().parent.parent / "data" / "stc" / "seed_table.csv"
+#: The committed seed table (``python -m course_lib regenerate stc`` rewrites it).
+SEED_TABLE_PATH = data_path("stc", "seed_table.csv")
 
 
 def _reading(reading):

@@ -509,8 +509,10 @@ def write_derived(folder, robots=DERIVED_ROBOTS, methods=METHODS) -> dict:
 
 
 def derived_dir() -> Path:
-    """The folder of the precomputed modules (``data/derived``)."""
-    return Path(__file__).resolve().parent.parent / "data" / "derived"
+    """The folder of the precomputed modules (the package's ``data/derived``)."""
+    from .resources import data_path
+
+    return data_path("derived")
 
 
 def load_module(source: str, name: str = "generated_dynamics", filename: str | None = None) -> types.ModuleType:

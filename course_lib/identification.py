@@ -35,6 +35,7 @@ from .robot import Robot, RobotDataError
 from .trajectories import Trajectory
 
 __all__ = [
+    "EXCITATION_SETTINGS", "write_excitation",
     "PARAMETER_NAMES", "inertial_parameters", "robot_from_parameters", "regressor", "symbolic_regressor", "BaseParameters",
     "base_parameters", "FourierTrajectory", "joint_bounds", "condition_number", "optimize_excitation", "Measurements", "fourier_fit", "measure",
     "Estimate", "least_squares", "recursive_least_squares",
@@ -434,6 +435,34 @@ class Measurements:
     qd: np.ndarray
     qdd: np.ndarray
     tau: np.ndarray
+
+
+#: Settings of the stored exciting trajectories (``course_lib/data/identification``).
+EXCITATION_SETTINGS = dict(harmonics=5, f=0.1, n_samples=100, seed=0, starts=20, maxiter=40, margin=0.9)
+
+
+def write_excitation(name: str, path=None):
+    """Re-optimise the exciting trajectory of a shipped robot and write it (minutes on 2 cores).
+
+    ``python -m course_lib regenerate identification`` calls it for the IRB 140 and the PUMA 600;
+    default path: the package data ``identification/<name>_excitation.toml``.  Returns the path and
+    the condition number reached.
+    """
+    from .resources import data_path
+    from .robot import load_robot
+
+    robot = load_robot(name)
+    base = base_parameters(robot)
+    path = data_path("identification", f"{name}_excitation.toml") if path is None else path
+    traj, _ = optimize_excitation(robot, base, **EXCITATION_SETTINGS)
+    t = np.arange(1000) / (1000 * EXCITATION_SETTINGS["f"])
+    cond = condition_number(robot, base, traj, t)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(f"# Exciting trajectory for {robot.name}: a finite Fourier series (Swevers et al. 1997) whose stacked\n"
+                 f"# base regressor has a small condition number.  Written by python -m course_lib regenerate\n"
+                 f"# identification; settings: {EXCITATION_SETTINGS}.\n"
+                 + traj.to_toml(robot=name, base_parameters=base.count, condition_number=round(cond, 3)))
+    return path, cond
 
 
 def fourier_fit(t, q, f: float, harmonics: int):

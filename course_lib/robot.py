@@ -1,7 +1,7 @@
 """Robots as data: frozen dataclasses for a serial revolute arm, loaded from TOML.
 
-A robot file in ``data/robots/NAME.toml`` holds one robot in SI units and radians
-(schema: ``data/README.md``; notation: ``docs/notation.md``).  Every value is
+A robot file in ``course_lib/data/robots/NAME.toml`` holds one robot in SI units and radians
+(schema: ``course_lib/data/README.md``; notation: ``docs/notation.md``).  Every value is
 checked when the robot is built, from a file or in code, and a bad value raises
 :class:`RobotDataError` naming the file, the link, the field and the value.
 
@@ -441,11 +441,13 @@ _LINK_OPTIONAL = {"q_limits", "qd_max", "accept_unphysical", "massless_inertia",
 
 
 def data_dir() -> Path:
-    """The folder of robot files: ``$COURSE_LIB_DATA`` if set, else ``data/robots`` of the repository."""
+    """The folder of robot files: ``$COURSE_LIB_DATA`` if set, else the package's ``data/robots``."""
     env = os.environ.get("COURSE_LIB_DATA")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "data" / "robots"
+    from .resources import data_path
+
+    return data_path("robots")
 
 
 def robot_files() -> list[Path]:

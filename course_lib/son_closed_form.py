@@ -37,7 +37,7 @@ Translation (:func:`translate`)
 Units: the compiled functions work in cgs; :func:`load` returns callables in SI
 (``1 kg m^2 = 1e7 g cm^2``, ``1 N m = 1e7 dyne cm``), angles in radians.
 
-Run ``python -m course_lib.son_closed_form --write-errata`` to recompute the
+Run ``python -m course_lib regenerate errata`` to recompute the
 effect columns of the errata table from the text.
 """
 from __future__ import annotations
@@ -53,6 +53,8 @@ from typing import Callable
 
 import numpy as np
 
+from .resources import data_path
+
 __all__ = [
     "SEED_FILE", "ENV_VAR", "find_seed", "extract_statements", "parse_header", "translate",
     "load", "ClosedForm", "robot_from_params", "errata_table", "errata_effects",
@@ -64,7 +66,7 @@ SEED_FILE = "000_9ea75f6ab08e23d5.txt"
 #: Environment variable naming the folder of seed texts.
 ENV_VAR = "COURSE_SEEDS_DIR"
 #: The errata table (definitions and effects).
-ERRATA_CSV = Path(__file__).resolve().parent.parent / "data" / "son1993_errata.csv"
+ERRATA_CSV = data_path("son1993_errata.csv")
 
 #: cgs -> SI factor of inertias (g cm^2 -> kg m^2) and torques (dyne cm -> N m).
 CGS_TO_SI = 1e-7

@@ -212,7 +212,7 @@ from course_lib.adaptive import SEED_TABLE_PATH as TABLE  # noqa: E402
 
 
 def test_committed_seed_table_regenerates():
-    """Rows of data/stc/seed_table.csv (written by benchmarks/control.py --regenerate-stc) recompute."""
+    """Rows of the stored seed table (written by python -m course_lib regenerate stc) recompute."""
     stored = {(r["reading"], r["test"], r["seed"]): r for r in read_seed_table(TABLE)}
     assert len(stored) == 540
     fresh = seed_table("R*", tests=(1, 2, 3), seeds=(0, 1))

@@ -173,7 +173,7 @@ def test_unknown_method():
         codegen.generate(load_robot("planar_2r"), "hamilton")
 
 
-DERIVED = Path(__file__).resolve().parents[1] / "data" / "derived"
+DERIVED = codegen.derived_dir()
 
 
 def _summary():
@@ -207,3 +207,17 @@ def test_derived_data_regenerate(name, method):
         pytest.skip(f"sympy {sympy.__version__} is not the {entry['sympy']} that wrote data/derived: operation "
                     "counts and sizes agree, the source text is not compared")
     assert module.source == (DERIVED / codegen.derived_name(name, method)).read_text()
+
+
+def test_cli_regenerate_and_warm(capsys, monkeypatch):
+    import course_lib.__main__ as cli
+
+    done = []
+    for name in cli.REGENERATE:
+        monkeypatch.setitem(cli.REGENERATE, name, lambda name=name: done.append(name) or "ok")
+    assert main(["regenerate"]) == 0 and done == ["derived", "stc", "identification", "errata"]
+    assert main(["regenerate", "stc", "derived"]) == 0 and done[4:] == ["stc", "derived"]
+    assert "regenerated stc: ok" in capsys.readouterr().out
+    assert main(["regenerate", "tables"]) == 2
+    assert "unknown ['tables']; choose from derived, stc, identification, errata" in capsys.readouterr().err
+    assert main(["warm"]) == 0 and capsys.readouterr().out

@@ -5,6 +5,7 @@ import pytest
 from course_lib import load_robot
 from course_lib import dynamics as D
 from course_lib import identification as I
+from course_lib.resources import data_path
 
 from conftest import RTOL_ALGEBRA, rel_err
 from pinocchio_ref import random_robot
@@ -136,7 +137,7 @@ def test_weighted_least_squares_with_unequal_joint_noise():
     r = load_robot("irb140")
     B = I.base_parameters(r)
     traj = I.FourierTrajectory.from_toml(
-        __import__("pathlib").Path(I.__file__).resolve().parent.parent / "data" / "identification" / "irb140_excitation.toml")
+        data_path("identification", "irb140_excitation.toml"))
     sigma = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.005])
     meas, _ = I.measure(r, traj, np.arange(0, 10, 0.004), seed=4, sigma_tau=sigma)
     beta = B.beta(I.inertial_parameters(r))
@@ -157,10 +158,10 @@ def test_recursive_least_squares_converges_to_batch(irb_identification):
 
 @pytest.mark.parametrize("name", ["irb140", "puma600"])
 def test_stored_exciting_trajectories(name):
-    """The optimised trajectories in data/identification (benchmarks/identification.py --write makes them):
+    """The stored optimised trajectories (python -m course_lib regenerate identification makes them):
     condition number of the stacked base regressor below 100, within the joint ranges and speeds."""
     from pathlib import Path
-    path = Path(I.__file__).resolve().parent.parent / "data" / "identification" / f"{name}_excitation.toml"
+    path = data_path("identification", f"{name}_excitation.toml")
     robot = load_robot(name)
     base = I.base_parameters(robot)
     traj = I.FourierTrajectory.from_toml(path)

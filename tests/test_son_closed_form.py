@@ -330,7 +330,7 @@ def _same_2_digits(table_value, computed):
 
 
 def test_errata_table_effects_are_computed(seeds_dir):
-    """The effect columns are what errata_effects() computes now (python -m course_lib.son_closed_form --write-errata)."""
+    """The effect columns are what errata_effects() computes now (python -m course_lib regenerate errata)."""
     effects = scf.errata_effects(seeds_dir)
     for r in scf.errata_table():
         e = effects[r["id"]]

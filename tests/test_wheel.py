@@ -1,0 +1,104 @@
+"""The package as a user installs it: a wheel with its data, and a core that needs none of the extras.
+
+The wheel is built from this checkout without network (``pip wheel --no-deps --no-build-isolation``),
+installed into a fresh virtual environment outside the repository (``--no-deps``; the environment
+reaches numpy and the other dependencies through a path file pointing at this interpreter's
+site-packages, so nothing is downloaded), and asked to load a robot, run the dynamics on every
+backend and read the tables: all from the package data, never from the repository.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import textwrap
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Import names of every optional dependency (the extras fast, viz, lab, grade, nbgrader, dev).
+EXTRAS = ("numba", "meshcat", "ipywidgets", "zmq", "tornado", "umsgpack", "jupyterlab", "ipykernel",
+          "nbval", "nbformat", "nbgrader", "pinocchio", "yaml", "pytest")
+
+_BLOCK = textwrap.dedent(f"""
+    import importlib.abc, sys
+    class _NoExtras(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in {EXTRAS!r}:
+                raise ImportError(f"{{name}} is an extra, blocked by the test")
+            return None
+    sys.meta_path.insert(0, _NoExtras())
+""")
+
+_USE = textwrap.dedent("""
+    import numpy as np
+    import course_lib
+    from course_lib import load_robot, compile, resources
+    from course_lib.model import default_backend
+    robot = load_robot("puma600")
+    q = np.full(6, 0.3)
+    ref = compile(robot, "numpy").inverse_dynamics(q, q, q)
+    gen = compile(robot, "generated")                      # the precomputed module of the package data
+    assert np.allclose(gen.inverse_dynamics(q, q, q), ref, rtol=1e-10, atol=1e-10)
+    assert len(course_lib.robot_files()) >= 3
+    from course_lib.adaptive import read_seed_table
+    from course_lib.son_closed_form import errata_table
+    assert read_seed_table() and errata_table()
+    print(course_lib.__file__, default_backend(), resources.data_path("robots"))
+""")
+
+
+def _run(python, code, cwd, **env):
+    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "COURSE_LIB_DATA")}
+    out = subprocess.run([str(python), "-c", code], cwd=cwd, capture_output=True, text=True, env={**base, **env})
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+@pytest.mark.slow
+def test_wheel_installs_with_its_data_and_runs_outside_the_repository(tmp_path):
+    src = tmp_path / "src"                        # a copy: the build leaves build/ and *.egg-info behind
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__",
+                                                             ".pytest_cache", "notebooks", "tests", ".ipynb_checkpoints"))
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                    "--wheel-dir", str(wheels), str(src)], check=True, capture_output=True, cwd=tmp_path)
+    (wheel,) = wheels.glob("course_lib-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for member in ("course_lib/data/robots/puma600.toml", "course_lib/data/derived/summary.json",
+                   "course_lib/data/derived/irb140_newton_euler.py", "course_lib/data/stc/seed_table.csv",
+                   "course_lib/data/identification/irb140_excitation.toml", "course_lib/data/son1993_errata.csv"):
+        assert member in names, member
+    env_dir = tmp_path / "env"
+    venv.create(env_dir, with_pip=False)
+    python = env_dir / "bin" / "python"
+    site = Path(_run(python, "import sysconfig; print(sysconfig.get_paths()['purelib'])", tmp_path).strip())
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index",
+                    "--target", str(site), str(wheel)], check=True, capture_output=True, cwd=tmp_path)
+    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    where, backend, robots = _run(python, _USE, tmp_path).split()
+    assert Path(where).is_relative_to(site) and Path(robots).is_relative_to(site)
+    assert not Path(where).is_relative_to(ROOT)
+    where, backend, _ = _run(python, _BLOCK + _USE, tmp_path).split()     # and with none of the extras
+    assert backend == "numpy"
+
+
+def test_core_imports_and_runs_without_the_extras(tmp_path):
+    code = _BLOCK + _USE + textwrap.dedent("""
+        import importlib
+        for m in ("robot", "kinematics", "reference", "model", "dynamics", "lagrange", "newton_euler", "codegen",
+                  "symbolic", "trajectories", "integrators", "simulate", "chaos", "controllers", "adaptive",
+                  "identification", "plotting", "exercises", "random_robot", "son_closed_form"):
+            importlib.import_module("course_lib." + m)
+        from course_lib.simulate import simulate
+        assert simulate(robot, np.zeros(6), np.zeros(6), 0.05, method="rk4", dt=1e-2).success
+        print("core ok")
+    """)
+    out = _run(sys.executable, code, tmp_path, PYTHONPATH=str(ROOT))
+    assert out.splitlines()[-1] == "core ok" and " numpy " in out
