@@ -18,12 +18,14 @@ dynamics        the same functions with the robot first (the notebooks' function
 lagrange, newton_euler, codegen
                 symbolic Lagrange-Euler (Son ch. 3) and Newton-Euler (Hoifodt ch. 3) derivations,
                 generated closed forms (``python -m course_lib derive``)
-son_closed_form Son's printed Appendix 7 closed form, read from the thesis text, and its errata
+theses          reproductions of the theses: son_closed_form (Son's printed Appendix 7 closed form and
+                its errata, read from the thesis text), son_stc (Son's self-tuning-controller tests)
 simulate, integrators, chaos
                 simulate(robot, q0, qd0, t_final, torque), the integrators, Lyapunov exponents
 trajectories    Constant, SinusoidalVelocity, Quintic references
 controllers     PDGravityCompensation, ComputedTorque
-adaptive        recursive least squares, SelfTuningController (Son ch. 4-5)
+estimation      recursive least squares, shared by adaptive control and identification
+adaptive        SelfTuningController (Son ch. 4-5)
 identification  regressor, base parameters, exciting trajectories, least squares
 viz, widgets, plotting
                 the meshcat viewer, joint sliders, matplotlib figures

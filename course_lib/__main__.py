@@ -73,7 +73,7 @@ def _regenerate_derived():
 
 
 def _regenerate_stc():
-    from .adaptive import SEED_TABLE_PATH, TABLE_READINGS, seed_table, write_seed_table
+    from .theses.son_stc import SEED_TABLE_PATH, TABLE_READINGS, seed_table, write_seed_table
 
     rows = []
     for name in TABLE_READINGS:
@@ -90,7 +90,7 @@ def _regenerate_identification():
 
 
 def _regenerate_errata():
-    from . import son_closed_form
+    from .theses import son_closed_form
 
     try:
         return f"{son_closed_form.write_errata(None)}"

@@ -29,8 +29,9 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .reference import forward_recursion
+from .estimation import rls_update
 from .kinematics import as_batch, packed
+from .reference import forward_recursion
 from .robot import Robot, RobotDataError
 from .trajectories import Trajectory
 
@@ -560,7 +561,7 @@ def recursive_least_squares(robot, base: BaseParameters, data: Measurements, *, 
                             p0: float = 1e6, beta0=None):
     """The same estimate by recursive least squares, one sample at a time.
 
-    Uses :func:`course_lib.adaptive.rls_update` (the estimator of Son's self-tuning controller, eq
+    Uses :func:`course_lib.estimation.rls_update` (the estimator of Son's self-tuning controller, eq
     5.15-5.16), here on the physical regressor: each sample brings n equations (one per joint), taken in
     turn.  With ``forgetting = 1`` and a large ``p0`` it converges to the batch least-squares estimate.
 
@@ -569,7 +570,6 @@ def recursive_least_squares(robot, base: BaseParameters, data: Measurements, *, 
     ndarray, shape (N, b)
         The estimate after each sample.
     """
-    from .adaptive import rls_update
 
     W = base.base_regressor(regressor(robot, data.q, data.qd, data.qdd))     # (N, n, b)
     b = base.count
