@@ -33,7 +33,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["rnea", "crba", "forward_dynamics", "kernel_params"]
+__all__ = ["rnea", "crba", "forward_dynamics", "kernel_params", "rnea_single", "crba_single",
+           "forward_dynamics_single"]
 
 # Column offsets of the packed parameter array, one row per link.
 _RPRE, _PPRE, _RPOST, _PPOST, _AXIS, _PJ, _MASS, _COM, _INER = 0, 9, 12, 21, 24, 27, 30, 31, 34
@@ -389,6 +390,43 @@ def _fd_kernel(prm, q, qd, tau, g, rtol):
             if bad < 0:
                 bad = s
     return qdd, bad
+
+
+# ----------------------------------------------------------------------------------------------
+# One state: no batch axis, the result written into ``out`` (fewer arrays to allocate and box)
+# ----------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def rnea_single(prm, q, qd, qdd, g, out):
+    """Joint torques of one state (n,) into ``out`` (n,); arguments C-contiguous float64 (the model checks)."""
+    n = prm.shape[0]
+    _rnea_one(prm, q, qd, qdd, g, np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), out)
+
+
+@njit(cache=True)
+def crba_single(prm, q, out):
+    """Mass matrix of one state (n,) into ``out`` (n, n)."""
+    n = prm.shape[0]
+    _crba_one(prm, q, np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty(3), np.empty((n, 6)),
+              np.empty((n, 13)), out)
+
+
+@njit(cache=True)
+def forward_dynamics_single(prm, q, qd, tau, g, rtol, out):
+    """Accelerations of one state into ``out`` (n,); False (out NaN) when M is singular to ``rtol``."""
+    n = prm.shape[0]
+    R = np.empty((n, 3, 3))
+    p = np.empty((n, 3))
+    M = np.empty((n, n))
+    _rnea_one(prm, q, qd, np.zeros(n), g, R, p, np.empty((n, 3)), np.empty((n, 3)), out)
+    _crba_one(prm, q, R, p, np.empty((3, 3)), np.empty(3), np.empty((n, 6)), np.empty((n, 13)), M)
+    for i in range(n):
+        out[i] = tau[i] - out[i]
+    if _cholesky_solve(M, out, rtol):
+        return True
+    for i in range(n):
+        out[i] = np.nan
+    return False
 
 
 # ----------------------------------------------------------------------------------------------

@@ -301,6 +301,35 @@ class NumbaModel(Model):
             raise RuntimeError("backend 'numba' needs numba: install the extra course_lib[fast]")
         super().__init__(robot)
         self.params = _fast.kernel_params(self.packed)
+        self._g0 = np.array(self.gravity)         # writable, C-contiguous: the kernels' one signature
+        self._shape = (self.n,)
+
+    # One state, the robot's gravity, C-contiguous float64 arrays: straight to the one-state kernels
+    # (what a simulation or a controller calls thousands of times); anything else takes the general path.
+
+    def _plain(self, a):
+        return type(a) is np.ndarray and a.dtype is _F64 and a.shape == self._shape and a.flags.carray
+
+    def inverse_dynamics(self, q, qd, qdd, gravity=None):
+        if gravity is None and self._plain(q) and self._plain(qd) and self._plain(qdd):
+            out = np.empty(self.n)
+            _fast.rnea_single(self.params, q, qd, qdd, self._g0, out)
+            return out
+        return super().inverse_dynamics(q, qd, qdd, gravity)
+
+    def mass_matrix(self, q):
+        if self._plain(q):
+            out = np.empty((self.n, self.n))
+            _fast.crba_single(self.params, q, out)
+            return out
+        return super().mass_matrix(q)
+
+    def forward_dynamics(self, q, qd, tau, gravity=None):
+        if gravity is None and self._plain(q) and self._plain(qd) and self._plain(tau):
+            out = np.empty(self.n)
+            if _fast.forward_dynamics_single(self.params, q, qd, tau, self._g0, SINGULAR_PIVOT_RTOL, out):
+                return out
+        return super().forward_dynamics(q, qd, tau, gravity)     # also words the error of a singular M
 
     def _inverse_dynamics(self, q, qd, qdd, g):
         return _fast.rnea(self.params, q, qd, qdd, g)
