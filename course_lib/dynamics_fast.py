@@ -392,6 +392,11 @@ def _fd_kernel(prm, q, qd, tau, g, rtol):
     return qdd, bad
 
 
+def prewarm() -> None:
+    """Set up numba's code generator by one call of a tiny cached function (no kernel is compiled)."""
+    _dot((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
 # ----------------------------------------------------------------------------------------------
 # One state: no batch axis, the result written into ``out`` (fewer arrays to allocate and box)
 # ----------------------------------------------------------------------------------------------

@@ -49,6 +49,13 @@ try:  # the compiled path is optional (extra "fast")
     from . import dynamics_fast as _fast
 except ImportError:  # pragma: no cover - exercised only without numba
     _fast = None
+else:
+    # numba's first call in a process sets up its code generator (about a second, even with every kernel
+    # in the on-disk cache): do that in the background from import, so that a fresh kernel's first
+    # dynamics call only loads its kernel.  Nothing is computed there, so no result depends on it.
+    import threading
+
+    threading.Thread(target=_fast.prewarm, name="course_lib numba set-up", daemon=True).start()
 
 __all__ = ["Model", "NumpyModel", "NumbaModel", "GeneratedModel", "BACKENDS", "backend_class", "compile", "model_for",
            "default_backend", "SingularMassMatrixError", "SINGULAR_PIVOT_RTOL"]
