@@ -135,6 +135,13 @@ class Controller(Protocol):
 class SimulationResult:
     """The outcome of :func:`simulate`; every array has time on axis 0.
 
+    How it differs from scipy's ``OdeResult`` (``solve_ivp``): there ``y`` has shape
+    ``(n_states, n_times)``, time on axis 1, and stacks positions and rates; here ``q`` and ``qd``
+    are separate arrays of shape ``(n_times, n)``, time on axis 0 (``res.q[k]`` is the posture at
+    ``res.t[k]``), with the torques and energies beside them.  ``status``, ``message`` and
+    ``success`` mean what they mean there; ``t_events`` is a dict of named arrays (a plant change,
+    the stop) instead of a list per event function, and there is no ``sol`` (dense output).
+
     Attributes
     ----------
     t : ndarray (N,)
@@ -495,11 +502,34 @@ def _energy_check(bound, E0, plant, q, qd, t):
                           f"[{lo:.9g}, {hi:.9g}] J (E0 = {E0:.9g} J)")
 
 
-def _stop_check(stop_when, t, q, qd, rec, recorded):
-    if stop_when is not None and stop_when(t, q, qd):
-        if not recorded:
-            rec.add(t, q, qd)
-        raise _Stop(t, 1, f"stop_when returned True at t = {t:.6g} s")
+#: Bisection steps that locate the time at which ``stop_when`` turns True inside a step (2^-50 of it).
+LOCATE_ITERATIONS = 50
+
+
+def _stop_check(stop_when, t0, t, q, qd, rec, state_at):
+    """Stop at the first time in ``(t0, t]`` where ``stop_when`` holds, located by bisection.
+
+    ``stop_when`` was False at ``t0`` (else the run had stopped there); ``state_at(s)`` gives the state
+    at any ``s`` in ``[t0, t]`` (the dense output of an adaptive step, or a partial fixed step).  The
+    located state replaces the step's end in the result.
+    """
+    if stop_when is None or not stop_when(t, q, qd):
+        return
+    lo, hi, qh, qdh = t0, t, q, qd
+    for _ in range(LOCATE_ITERATIONS):
+        if hi - lo <= 4.0 * np.finfo(float).eps * max(abs(hi), 1.0):
+            break
+        mid = 0.5 * (lo + hi)
+        qm, qdm = state_at(mid)
+        if stop_when(mid, qm, qdm):
+            hi, qh, qdh = mid, qm, qdm
+        else:
+            lo = mid
+    while rec.t and rec.t[-1] > hi:            # the step's end, or output times after the located stop
+        rec.t.pop(), rec.q.pop(), rec.qd.pop()
+    if not rec.t or rec.t[-1] < hi:
+        rec.add(hi, qh, qdh)
+    raise _Stop(hi, 1, f"stop_when returned True at t = {hi:.9g} s (located inside the step ending at {t:.6g} s)")
 
 
 def _finite_check(t, q, qd, plant=None, speed=None):
@@ -785,7 +815,7 @@ def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bo
     nsteps = max(1, int(round(ratio)) if abs(ratio - round(ratio)) < 1e-6 else math.ceil(ratio))
     h = L / nsteps
     if method == "midpoint":
-        def step(t, q_, qd_):
+        def step(t, q_, qd_, h=h):
             return midpoint_step(plant, tau_fn, t, q_, qd_, h, tol=midpoint_tol)
     else:
         stepper = STEPPERS[method]
@@ -793,7 +823,7 @@ def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bo
         def accel(t, q_, qd_):
             return plant.forward_dynamics(q_, qd_, tau_fn(t, q_, qd_))
 
-        def step(t, q_, qd_):
+        def step(t, q_, qd_, h=h):
             return stepper(accel, t, q_, qd_, h)
     for k in range(nsteps):
         t = a + k * h
@@ -806,11 +836,16 @@ def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bo
         counter[0] += nf
         _finite_check(t1, q1, qd1, plant, budget.speed)
         _energy_check(bound, E0, plant, q1, qd1, t1)
+        q_prev, qd_prev = q, qd
         q, qd = q1, qd1
         if record_steps:
             rec.add(t1, q, qd)
         bar.update(t1)
-        _stop_check(stop_when, t1, q, qd, rec, record_steps)
+        if stop_when is not None:
+            def partial(s_, t=t, q0=q_prev, qd0=qd_prev):     # the same method, a shorter step from t
+                with np.errstate(all="ignore"):
+                    return step(t, q0, qd0, s_ - t)[:2] if s_ > t else (q0, qd0)
+            _stop_check(stop_when, t, t1, q, qd, rec, partial)
         budget.step(t1, more=t1 < budget.t_final)
     return q, qd
 
@@ -858,7 +893,13 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
                 rec.add(te, ye[:n], ye[n:])
                 eval_pos += 1
         bar.update(solver.t)
-        _stop_check(stop_when, solver.t, y[:n], y[n:], rec, t_eval is None)
+        if stop_when is not None:
+            dense_step = solver.dense_output()
+
+            def dense_state(s_, d=dense_step):
+                ys = d(s_)
+                return ys[:n], ys[n:]
+            _stop_check(stop_when, t_old, solver.t, y[:n], y[n:], rec, dense_state)
         budget.step(solver.t, more=solver.t < budget.t_final)
     y = solver.y
     return y[:n].copy(), y[n:].copy(), eval_pos

@@ -324,12 +324,21 @@ def test_batch_threshold_time_and_chunks(pendulum):
         simulate_batch(pendulum, Q0, np.zeros(2), 1.0, 0.0)
 
 
-def test_stop_when_ends_a_successful_run(pendulum):
-    res = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 5.0, method="rk4", dt=1e-3,
-                   stop_when=lambda t, q, qd: abs(q[0] - 0.2) > 0.5)
+@pytest.mark.parametrize("method, dt", [("rk4", 1e-2), ("RK45", None), ("semi_implicit", 1e-3)])
+def test_stop_when_ends_a_successful_run_at_the_located_time(pendulum, method, dt):
+    """The stop is located inside the step by bisection: where |q1 - 0.2| crosses 0.5, to round-off
+    (the condition at the recorded state holds, an instant earlier it does not), not at a step's end."""
+    cond = lambda t, q, qd: abs(q[0] - 0.2) > 0.5  # noqa: E731
+    res = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 5.0, method=method, dt=dt, stop_when=cond)
     assert res.success and res.status == 1 and "stop_when" in res.message
-    assert abs(res.q[-1, 0] - 0.2) > 0.5 and abs(res.q[-2, 0] - 0.2) <= 0.5
     assert res.t_events["stop"][0] == res.t[-1] < 5.0
+    assert abs(res.q[-1, 0] - 0.2) == pytest.approx(0.5, abs=1e-9)          # on the boundary, not past it
+    assert abs(res.q[-2, 0] - 0.2) <= 0.5 and np.all(np.diff(res.t) > 0)
+    fine = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 5.0, method="DOP853", rtol=1e-12, atol=1e-12, stop_when=cond)
+    assert res.t[-1] == pytest.approx(fine.t[-1], abs={"rk4": 1e-6, "RK45": 1e-5, "semi_implicit": 1e-2}[method])
+    with_eval = simulate(pendulum, [0.2, 0.1], [0.0, 0.0], 5.0, method="RK45", t_eval=np.linspace(0, 5, 501),
+                         stop_when=cond)
+    assert with_eval.t[-1] == pytest.approx(fine.t[-1], abs=1e-5) and np.all(np.diff(with_eval.t) > 0)
 
 
 def test_progress_bar_is_plain_text(pendulum, capsys):
