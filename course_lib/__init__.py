@@ -21,7 +21,9 @@ lagrange, newton_euler, codegen
 theses          reproductions of the theses: son_closed_form (Son's printed Appendix 7 closed form and
                 its errata, read from the thesis text), son_stc (Son's self-tuning-controller tests)
 simulate, integrators, chaos
-                simulate(robot, q0, qd0, t_final, torque), the integrators, Lyapunov exponents
+                simulate(model_or_robot, q0, qd0, t_final, torque) (scipy's status codes), the
+                integrators, Lyapunov exponents; sources (torque sources, the controller protocol),
+                plant (the integrators' view of a model), batch (simulate_batch: many starts at once)
 trajectories    Constant, SinusoidalVelocity, Quintic references
 controllers     PDGravityCompensation, ComputedTorque
 estimation      recursive least squares, shared by adaptive control and identification

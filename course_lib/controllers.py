@@ -106,7 +106,7 @@ def _sample_period(dt):
 
 
 class _StaticController:
-    """Shared protocol plumbing of the state-free controllers."""
+    """Shared plumbing of the state-free controllers: the :class:`course_lib.sources.Controller` protocol."""
 
     dt = None
     stiff = False

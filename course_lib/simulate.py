@@ -1,7 +1,13 @@
 """Simulating an arm: integrate ``M(q) qdd + C(q, qd) qd + g(q) = tau`` in time.
 
+This module is the driver: it cuts the run into segments at plant changes and controller samples
+and integrates each (:func:`_fixed_segment`, :func:`_adaptive_segment`) with the checks that stop
+a runaway.  The torque sources and the controller protocol are :mod:`course_lib.sources`, the
+plant interface and shared input checks :mod:`course_lib.plant`, many starts at once
+:mod:`course_lib.batch`.
+
 :func:`simulate` runs one initial state and returns a frozen
-:class:`SimulationResult` (time on axis 0, like scipy's ``OdeResult``);
+:class:`SimulationResult` (time on axis 0, unlike scipy's ``OdeResult``: see there);
 :func:`simulate_batch` runs many initial states at once with fixed-step RK4
 on the batched dynamics and keeps final states and a divergence measure.
 
@@ -68,21 +74,21 @@ and why.  An exception inside a torque function or controller comes out as
 from __future__ import annotations
 
 import math
-import sys
 import time as _time
 from dataclasses import dataclass, field
-from typing import Any, Optional, Protocol, runtime_checkable
+from typing import Optional
 
 import numpy as np
 import scipy.integrate as _si
 
-from .model import GeneratedModel, Model, model_for
-from .integrators import (FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, midpoint_step,
-                          rk4_step)
+from .integrators import FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, midpoint_step
+from .model import Model
+from .plant import PROGRESS_AFTER, Plant, Progress, check_positive, check_vector
+from .sources import Controller, TorqueFunctionError, TorqueShapeError, TorqueSource
 
 __all__ = ["Controller", "SimulationResult", "BatchResult", "simulate", "simulate_batch", "METHODS",
            "ADAPTIVE_METHODS", "FIXED_STEP_METHODS", "DEFAULT_TOLERANCES", "ENERGY_DRIFT_BOUNDS",
-           "TorqueFunctionError", "MAX_STEPS", "RUNAWAY_SPEED", "PROGRESS_AFTER"]
+           "TorqueFunctionError", "TorqueShapeError", "MAX_STEPS", "RUNAWAY_SPEED", "PROGRESS_AFTER"]
 
 ADAPTIVE_METHODS = ("RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA")
 METHODS = FIXED_STEP_METHODS + ADAPTIVE_METHODS
@@ -108,27 +114,12 @@ ENERGY_DRIFT_BOUNDS = {
     "semi_implicit": (10.0, 0.1),   # 0.030
     "euler": (10.0, 0.1),           # 0.069
 }
-#: A run shows its progress by itself once it has taken this long [s] (``progress=None``).
-PROGRESS_AFTER = 5.0
 #: Default bound on the integrator's steps: beyond it a run stops (status -1) instead of running on.
 MAX_STEPS = 2_000_000
 #: Default runaway speed [rad/s]: a joint faster than this (about 10,000 rpm) stops the run.
 RUNAWAY_SPEED = 1.0e3
 _STIFF_DEFAULT = "Radau"
 _NONSTIFF_DEFAULT = "LSODA"
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What :func:`simulate` needs from a controller (module docstring, "Torque sources")."""
-
-    dt: Optional[float]
-
-    def initial_state(self) -> Any: ...
-
-    def output(self, t: float, q: np.ndarray, qd: np.ndarray, state: Any) -> np.ndarray: ...
-
-    def update(self, t: float, q: np.ndarray, qd: np.ndarray, state: Any) -> Any: ...
 
 
 @dataclass(frozen=True)
@@ -214,219 +205,8 @@ class SimulationResult:
 
 
 # ----------------------------------------------------------------------------------------------
-# Plants and torque sources
-# ----------------------------------------------------------------------------------------------
-
-class _Plant:
-    """The dynamics of one robot: its model (:func:`course_lib.compile`), or for the forward dynamics
-    an object ``dynamics`` with ``forward_dynamics(q, qd, tau)`` without the robot argument."""
-
-    def __init__(self, robot, module=None):
-        if isinstance(module, Model):
-            robot, module = module, None
-        elif module is not None and hasattr(module, "ROBOT_DIGEST"):      # a generated module: checked
-            robot, module = GeneratedModel(getattr(robot, "robot", robot), module=module), None
-        self.model = model_for(robot)
-        self.robot = self.model.robot
-        self.module = module
-        self.last_error = None
-        if module is not None and not callable(getattr(module, "forward_dynamics", None)):
-            raise ValueError(f"dynamics must be a model (course_lib.compile) or provide forward_dynamics(q, qd, tau); "
-                             f"got {module!r}")
-
-    def forward_dynamics(self, q, qd, tau):
-        """``qdd`` [rad/s^2]; NaN where the dynamics are undefined (a non-finite input, M singular).
-
-        NaN lets the run stop through the finite-state check with a partial
-        result (its message says why), and lets an implicit solver reject a wild trial state.
-        """
-        try:
-            if self.module is not None:
-                return np.asarray(self.module.forward_dynamics(q, qd, tau), dtype=float)
-            return self.model.forward_dynamics(q, qd, tau)
-        except np.linalg.LinAlgError as err:
-            self.last_error = str(err)
-            return np.full(np.shape(q), np.nan)
-
-    def mass_matrix(self, q):
-        return self.model.mass_matrix(q)
-
-    def canonical_force(self, q, v):
-        """``dK/dq - g(q) = Mdot(q, v) v - RNEA(q, v, 0)`` [N m], the force of the implicit midpoint rule.
-
-        From Lagrange's equation ``RNEA(q, v, 0) = Mdot v - dK/dq + g``.
-        ``Mdot v = d/ds [M(q + s v) v]`` at ``s = 0`` by the fourth-order central
-        difference ``[8 (f(e) - f(-e)) - (f(2e) - f(-2e))] / (12 e)`` with
-        ``f(s) = M(q + s v) v`` (the recursion with ``qd = 0``, ``qdd = v``, no
-        gravity) and ``e |v|_inf = 1e-3 rad``: relative error near 1e-12, five
-        batched recursions, no ``dM/dq`` tensor.  Always the model.
-        """
-        qb = np.atleast_2d(np.asarray(q, dtype=float))
-        vb = np.atleast_2d(np.asarray(v, dtype=float))
-        S, n = qb.shape
-        vmax = np.max(np.abs(vb), axis=1, keepdims=True)
-        e = np.where(vmax > 0, 1e-3 / np.where(vmax > 0, vmax, 1.0), 0.0)
-        steps = np.array([1.0, -1.0, 2.0, -2.0])
-        qq = (qb[None] + steps[:, None, None] * e[None] * vb[None]).reshape(4 * S, n)
-        vv = np.broadcast_to(vb, (4, S, n)).reshape(4 * S, n)
-        f = self.model.inverse_dynamics(qq, np.zeros_like(qq), vv, np.zeros(3)).reshape(4, S, n)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            Mdot_v = np.where(e > 0, (8.0 * (f[0] - f[1]) - (f[2] - f[3])) / (12.0 * np.where(e > 0, e, 1.0)), 0.0)
-        h = self.model.inverse_dynamics(qb, vb, np.zeros_like(vb))
-        out = Mdot_v - h
-        return out[0] if np.ndim(q) == 1 else out
-
-    def energies(self, q, qd):
-        return self.model.kinetic_energy(q, qd), self.model.potential_energy(q)
-
-
-class _TorqueShapeError(ValueError):
-    """A torque function or controller returned the wrong shape (bad input, never a blow-up)."""
-
-
-class TorqueFunctionError(RuntimeError):
-    """A torque function or a controller raised: the message gives the time and the state, the
-    original exception is its ``__cause__``."""
-
-
-class _Source:
-    """A torque source normalised to the controller protocol, with shape checks."""
-
-    def __init__(self, torque, n):
-        self.n = n
-        self.dt = None
-        self.stiff = False
-        self.controller = None
-        if torque is None:
-            self.kind = "zero"
-            self._const = np.zeros(n)
-        elif hasattr(torque, "output") and callable(torque.output):
-            self.kind = "controller"
-            self.controller = torque
-            dt = getattr(torque, "dt", None)
-            self.dt = None if dt is None else _positive(dt, "controller dt (None: continuous time)")
-            self.stiff = bool(getattr(torque, "stiff", False))
-        elif callable(torque):
-            self.kind = "function"
-            self._f = torque
-        else:
-            c = np.asarray(torque, dtype=float)
-            if c.shape != (n,) or not np.all(np.isfinite(c)):
-                raise ValueError(f"torque must be None, a finite array of shape ({n},), a function "
-                                 f"f(t, q, qd) or a controller; got an array of shape {c.shape}: {torque!r}")
-            self.kind = "constant"
-            self._const = c
-
-    def _what(self):
-        return "controller output" if self.kind == "controller" else "torque function"
-
-    def _check(self, tau, t):
-        try:
-            arr = np.asarray(tau, dtype=float)
-        except (TypeError, ValueError):
-            raise _TorqueShapeError(f"torque: the {self._what()} returned {tau!r} ({type(tau).__name__}) at "
-                                    f"t = {t:g} s; expected numbers, an array of shape ({self.n},) [N m]") from None
-        if arr.shape != (self.n,):
-            raise _TorqueShapeError(f"torque: the {self._what()} returned shape {arr.shape} at t = {t:g} s; "
-                                    f"expected ({self.n},)")
-        return arr
-
-    def call(self, fn, t, q, qd, *state):
-        """``fn(t, q, qd[, state])`` checked; an exception inside it is wrapped with the time and state."""
-        try:
-            tau = fn(t, q, qd, *state)
-        except Exception as exc:
-            name = getattr(fn, "__qualname__", type(fn).__name__)
-            raise TorqueFunctionError(
-                f"torque: the {'controller' if self.kind == 'controller' else 'torque function'} {name} raised {type(exc).__name__}: {exc} at t = {t:.6g} s, "
-                f"q = {np.asarray(q).tolist()} rad, qd = {np.asarray(qd).tolist()} rad/s") from exc
-        return self._check(tau, t)
-
-    def call_update(self, t, q, qd, state):
-        """The sampled controller's next state; an exception inside is wrapped with the time and state."""
-        try:
-            return self.controller.update(t, q, qd, state)
-        except Exception as exc:
-            raise TorqueFunctionError(
-                f"torque: the controller's update raised {type(exc).__name__}: {exc} at t = {t:.6g} s, "
-                f"q = {np.asarray(q).tolist()} rad, qd = {np.asarray(qd).tolist()} rad/s") from exc
-
-    def continuous(self, t, q, qd, state=None):
-        if self.kind in ("zero", "constant"):
-            return self._const
-        if self.kind == "function":
-            return self.call(self._f, t, q, qd)
-        return self.call(self.controller.output, t, q, qd, state)
-
-
-class _Progress:
-    """A plain text progress bar on stderr with the time left (works in a terminal and in a notebook).
-
-    ``enabled``: True shows it from the start, False never, None (the default of :func:`simulate`)
-    once a run has taken :data:`PROGRESS_AFTER` seconds.  The wall clock only decides what is
-    shown, never what is computed.
-    """
-
-    def __init__(self, enabled, total, label="simulate"):
-        self.mode = enabled
-        self.enabled = bool(enabled)
-        self.total = float(total)
-        self.label = label
-        self.last = -1
-        self.start = _time.perf_counter()
-        self.next_check = 0
-        if self.enabled:
-            self.update(0.0)
-
-    def update(self, done):
-        if not self.enabled:
-            if self.mode is not None:
-                return
-            self.next_check -= 1
-            if self.next_check > 0:
-                return
-            self.next_check = 200
-            if _time.perf_counter() - self.start < PROGRESS_AFTER:
-                return
-            self.enabled = True
-        frac = min(max(done / self.total, 0.0), 1.0)
-        pct = int(100 * frac)
-        if pct != self.last:
-            self.last = pct
-            bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
-            elapsed = _time.perf_counter() - self.start
-            left = f", about {elapsed * (1 - frac) / frac:.0f} s left" if frac > 0 else ""
-            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% ({elapsed:.0f} s{left})   ")
-            sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
-# ----------------------------------------------------------------------------------------------
 # Input checks
 # ----------------------------------------------------------------------------------------------
-
-def _vector(x, n, name):
-    a = np.asarray(x, dtype=float)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},) for this {n}-joint robot; got shape {a.shape}: {x!r}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite; got {x!r}")
-    return a.copy()
-
-
-def _positive(x, name):
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number [s]; got {x!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive number [s]; got {x!r}")
-    return v
-
 
 def _method(method, stiff):
     if method is None:
@@ -454,7 +234,7 @@ def _plant_changes(plant_changes, robot, t_final, default_module):
             raise ValueError(f"plant_changes: the new plant at t = {ts:g} s must be a robot or a model with "
                              f"{robot.n} joints; got {new!r}")
         module = item[2] if len(item) == 3 else None
-        out.append((ts, _Plant(new, module)))
+        out.append((ts, Plant(new, module)))
         last = ts
     return out
 
@@ -650,18 +430,18 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     >>> bool(abs(res.energy[-1] - res.energy[0]) < 1e-8)
     True
     """
-    plant0 = _Plant(robot, dynamics)
+    plant0 = Plant(robot, dynamics)
     robot = plant0.robot
     n = robot.n
-    q0 = _vector(q0, n, "q0")
-    qd0 = _vector(qd0, n, "qd0")
-    t_final = _positive(t_final, "t_final")
-    src = _Source(torque, n)
+    q0 = check_vector(q0, n, "q0")
+    qd0 = check_vector(qd0, n, "qd0")
+    t_final = check_positive(t_final, "t_final")
+    src = TorqueSource(torque, n)
     method = _method(method, src.stiff)
     rtol, atol = _tolerances(method, rtol, atol)
     fixed = method in FIXED_STEP_METHODS
     if dt is not None:
-        dt = _positive(dt, "dt")
+        dt = check_positive(dt, "dt")
     if t_eval is not None:
         if not fixed and dt is not None:
             raise ValueError(f"give either dt (output spacing) or t_eval for method {method!r}, not both")
@@ -678,9 +458,9 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     if max_steps < 1:
         raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
     if runaway_speed is not None:
-        runaway_speed = _positive(runaway_speed, "runaway_speed")
+        runaway_speed = check_positive(runaway_speed, "runaway_speed")
     if wall_time_limit is not None:
-        wall_time_limit = _positive(wall_time_limit, "wall_time_limit")
+        wall_time_limit = check_positive(wall_time_limit, "wall_time_limit")
     if fixed and t_final / dt > max_steps:
         raise ValueError(f"t_final = {t_final:g} s at dt = {dt:g} s takes {t_final / dt:.3g} steps, more than "
                          f"max_steps = {max_steps}; raise max_steps (or dt) for such a run")
@@ -734,7 +514,7 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     q, qd = q0.copy(), qd0.copy()
     held = None
     sample_k = 0
-    bar = _Progress(progress, t_final)
+    bar = Progress(progress, t_final)
     budget = _Budget(max_steps, wall_time_limit, runaway_speed, t_final)
     wall0 = _time.perf_counter()
 
@@ -866,7 +646,7 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
         with np.errstate(all="ignore"):
             try:
                 msg = solver.step()
-            except (_TorqueShapeError, TorqueFunctionError):
+            except (TorqueShapeError, TorqueFunctionError):
                 raise
             except (np.linalg.LinAlgError, ValueError) as err:   # e.g. a non-finite Jacobian in Radau/BDF
                 raise _Stop(t_old, -1, f"integrator {method} failed at t = {t_old:.6g} s: {err}") from None
@@ -905,173 +685,5 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
     return y[:n].copy(), y[n:].copy(), eval_pos
 
 
-# ----------------------------------------------------------------------------------------------
-# Many initial conditions at once
-# ----------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class BatchResult:
-    """The outcome of :func:`simulate_batch` for ``N`` starts of an ``n``-joint arm.
-
-    Attributes
-    ----------
-    q0, qd0 : ndarray (N, n)
-        Initial states.
-    q, qd : ndarray (N, n)
-        Final states at ``t_final`` [rad, rad/s] (NaN where a start blew up).
-    divergence : ndarray (N,)
-        ``max_t max_j |q_j(t) - q_ref,j(t)|`` [rad] over the steps, the
-        reference trajectory run side by side with the same integrator.
-    t_diverge : ndarray (N,)
-        First step time [s] with ``max_j |q_j - q_ref,j| > threshold`` (NaN if never).
-    energy0, energy : ndarray (N,)
-        Total energy at the start and at the end [J].
-    t_saved, q_saved : ndarray (S,), (S, N, n)
-        Snapshots every ``save_every`` steps (empty when not asked for).
-    t_final, dt, threshold : float
-    nfev : int
-        Forward-dynamics evaluations per start (4 per RK4 step).
-    """
-
-    q0: np.ndarray
-    qd0: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    divergence: np.ndarray
-    t_diverge: np.ndarray
-    energy0: np.ndarray
-    energy: np.ndarray
-    t_saved: np.ndarray
-    q_saved: np.ndarray
-    t_final: float
-    dt: float
-    threshold: float
-    nfev: int
-
-
-def simulate_batch(robot, Q0, QD0, t_final, dt, torque=None, *, reference=None, threshold=0.5,
-                   save_every=None, chunk_size=2048, dynamics=None, progress=False) -> BatchResult:
-    """Integrate ``N`` initial states at once with fixed-step RK4 on the batched dynamics.
-
-    Parameters
-    ----------
-    robot : Robot or Model
-    Q0, QD0 : array_like (N, n) or (n,)
-        Initial angles [rad] and rates [rad/s]; a single row broadcasts.
-    t_final, dt : float
-        Duration and step [s]; ``t_final / dt`` is rounded to a whole number of steps.
-    torque : None, array (n,), or callable ``f(t, Q, QD) -> (M, n)``
-        Applied torque [N m]; a function receives a chunk of ``M`` states (the
-        last row is the reference trajectory) and must treat rows independently.
-    reference : (q_ref0, qd_ref0), optional
-        Start of the reference trajectory for ``divergence``; default the first start.
-    threshold : float
-        Divergence threshold [rad] for ``t_diverge``.
-    save_every : int, optional
-        Keep ``q`` every this many steps (memory ``S N n`` floats).
-    chunk_size : int
-        Starts integrated together; bounds the memory of the batched dynamics.
-    dynamics : object, optional
-        As in :func:`simulate` (must accept batches).
-    progress : bool
-        Text progress bar.
-
-    Returns
-    -------
-    BatchResult
-
-    Notes
-    -----
-    Every row evolves independently, so the result equals :func:`simulate`
-    with ``method="rk4"`` and the same ``dt`` to round-off.
-    """
-    plant = _Plant(robot, dynamics)
-    model = plant.model
-    n = model.n
-    Q0 = np.atleast_2d(np.asarray(Q0, dtype=float))
-    QD0 = np.atleast_2d(np.asarray(QD0, dtype=float))
-    for name, A in (("Q0", Q0), ("QD0", QD0)):
-        if A.ndim != 2 or A.shape[1] != n or not np.all(np.isfinite(A)):
-            raise ValueError(f"{name} must be finite with shape (N, {n}); got shape {A.shape}")
-    N = max(Q0.shape[0], QD0.shape[0])
-    if Q0.shape[0] not in (1, N) or QD0.shape[0] not in (1, N):
-        raise ValueError(f"Q0 has {Q0.shape[0]} rows and QD0 {QD0.shape[0]}; they must match or be 1")
-    Q0 = np.broadcast_to(Q0, (N, n)).copy()
-    QD0 = np.broadcast_to(QD0, (N, n)).copy()
-    t_final = _positive(t_final, "t_final")
-    dt = _positive(dt, "dt")
-    nsteps = max(1, int(round(t_final / dt)))
-    h = t_final / nsteps
-    chunk_size = int(chunk_size)
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1; got {chunk_size!r}")
-    if save_every is not None and int(save_every) < 1:
-        raise ValueError(f"save_every must be a positive integer; got {save_every!r}")
-    if reference is None:
-        ref_q0, ref_qd0 = Q0[0], QD0[0]
-    else:
-        ref_q0, ref_qd0 = _vector(reference[0], n, "reference q0"), _vector(reference[1], n, "reference qd0")
-    if torque is None:
-        tau_of = lambda t, Q, QD, rows: np.zeros_like(Q)  # noqa: E731
-    elif callable(torque):
-        def tau_of(t, Q, QD, rows):
-            tau = np.asarray(torque(t, Q, QD), dtype=float)
-            if tau.shape != Q.shape:
-                raise ValueError(f"torque: the function returned shape {tau.shape}; expected {Q.shape}")
-            return tau
-    else:
-        c = np.asarray(torque, dtype=float)
-        if c.shape == (n,):
-            tau_of = lambda t, Q, QD, rows: np.broadcast_to(c, Q.shape)  # noqa: E731
-        else:
-            raise ValueError(f"torque must be None, shape ({n},) or a function f(t, Q, QD); got shape {c.shape}")
-
-    Qf = np.empty((N, n))
-    QDf = np.empty((N, n))
-    div = np.zeros(N)
-    tdiv = np.full(N, np.nan)
-    n_saved = (nsteps // int(save_every) + 1) if save_every else 0
-    q_saved = np.empty((n_saved, N, n)) if save_every else np.zeros((0, N, n))
-    t_saved = (np.arange(n_saved) * int(save_every) * h) if save_every else np.zeros(0)
-    nfev = 0
-    bar = _Progress(progress, nsteps * math.ceil(N / chunk_size), "simulate_batch")
-    done = 0
-    for start in range(0, N, chunk_size):
-        rows = slice(start, min(start + chunk_size, N))
-        # the reference rides along as the last row of every chunk
-        q = np.vstack([Q0[rows], ref_q0])
-        qd = np.vstack([QD0[rows], ref_qd0])
-        m = q.shape[0] - 1
-        def accel(t, Q, QD):
-            return plant.forward_dynamics(Q, QD, tau_of(t, Q, QD, None))
-
-        if save_every:
-            q_saved[0, rows] = q[:m]
-        with np.errstate(all="ignore"):
-            for k in range(nsteps):
-                q, qd, nf = rk4_step(accel, k * h, q, qd, h)
-                if start == 0:
-                    nfev += nf
-                d = np.max(np.abs(q[:m] - q[m]), axis=1)
-                d = np.where(np.isfinite(d), d, np.inf)
-                newly = np.isnan(tdiv[rows]) & (d > threshold)
-                if np.any(newly):
-                    sub = tdiv[rows]
-                    sub[newly] = (k + 1) * h
-                    tdiv[rows] = sub
-                div[rows] = np.maximum(div[rows], d)
-                if save_every and (k + 1) % int(save_every) == 0:
-                    q_saved[(k + 1) // int(save_every), rows] = q[:m]
-                done += 1
-                bar.update(done)
-        Qf[rows] = q[:m]
-        QDf[rows] = qd[:m]
-    bar.close()
-    E0 = model.total_energy(Q0, QD0)
-    finite = np.all(np.isfinite(Qf), axis=1) & np.all(np.isfinite(QDf), axis=1)
-    E = np.full(N, np.nan)
-    if np.any(finite):
-        E[finite] = model.total_energy(Qf[finite], QDf[finite])
-    return BatchResult(q0=Q0, qd0=QD0, q=Qf, qd=QDf, divergence=div, t_diverge=tdiv, energy0=E0, energy=E,
-                       t_saved=t_saved, q_saved=q_saved, t_final=t_final, dt=h, threshold=float(threshold),
-                       nfev=nfev)
+# Many initial states at once: course_lib.batch (kept importable from here).
+from .batch import BatchResult, simulate_batch  # noqa: E402

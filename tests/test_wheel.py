@@ -95,7 +95,7 @@ def test_core_imports_and_runs_without_the_extras(tmp_path):
         for m in ("robot", "kinematics", "reference", "model", "dynamics", "lagrange", "newton_euler", "codegen",
                   "symbolic", "trajectories", "integrators", "simulate", "chaos", "controllers", "adaptive",
                   "identification", "plotting", "exercises", "random_robot", "son_closed_form", "estimation",
-                  "resources", "theses.son_stc", "theses.son_closed_form"):
+                  "resources", "theses.son_stc", "theses.son_closed_form", "plant", "sources", "batch"):
             importlib.import_module("course_lib." + m)
         from course_lib.simulate import simulate
         assert simulate(robot, np.zeros(6), np.zeros(6), 0.05, method="rk4", dt=1e-2).success
