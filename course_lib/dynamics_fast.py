@@ -11,13 +11,17 @@ tested against the readable numpy reference to round-off
   eq 3.24-3.38): joint i moves frame i-1 to frame i by
   ``(R_pre, p_pre) Rot(z, q_i) (R_post, p_post)``.
 * :func:`crba` -- the composite-rigid-body algorithm (Walker and Orin 1982,
-  method 3) in the base frame, a different algorithm from the reference's
+  method 3) in link frames, a different algorithm from the reference's
   unit-acceleration RNEA.  For the composite of links i..n (mass ``m_c``,
-  first moment ``h_c = m_c c_c`` and rotational inertia ``I_c`` about the base
-  origin) a unit angular acceleration about joint axis ``z_i`` through point
-  ``o_i``, at rest, needs the force ``F = z_i x (h_c - m_c o_i)`` and the
-  moment about the base origin ``N0 = I_c z_i - h_c x (z_i x o_i)``; then
-  ``M[j, i] = M[i, j] = z_j . (N0 - o_j x F)`` for ``j <= i``.
+  first moment ``h_c = m_c c_c`` and rotational inertia ``J_c`` about the
+  origin of frame i, all in frame i) a unit angular acceleration about joint
+  axis ``z_i`` through point ``o_i``, at rest, needs the force
+  ``F = z_i x (h_c - m_c o_i)`` and the moment about the frame origin
+  ``N0 = J_c z_i - h_c x (z_i x o_i)``; then ``M[i, i] = z_i . (N0 - o_i x F)``,
+  and the wrench carried inwards as in the RNEA's backward recursion gives
+  ``M[j, i] = M[i, j]`` for ``j < i``.  Link frames keep small wrist entries
+  accurate to round-off of their own size (the base-frame form lost about
+  6.5e-13 relative on them).
 * :func:`forward_dynamics` -- ``qdd = M^-1 (tau - h)``, ``h`` from the RNEA at
   ``qdd = 0``, by an in-place Cholesky factorisation ``M = L L'`` that reports
   the first sample whose ``M`` is singular to a relative pivot tolerance.
@@ -224,80 +228,75 @@ def _rnea_kernel(prm, q, qd, qdd, g):
 # ----------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _crba_one(prm, q, R, p, Rb, ob, zo, comp, M):
-    """Mass matrix of one state into M (n, n).
+def _rj_row(R, i, r, comp):
+    """Row r of ``R[i] J`` with J the 3x3 stored row-major at ``comp[i, 4:13]``."""
+    a0, a1, a2 = R[i, r, 0], R[i, r, 1], R[i, r, 2]
+    return (a0 * comp[i, 4] + a1 * comp[i, 7] + a2 * comp[i, 10],
+            a0 * comp[i, 5] + a1 * comp[i, 8] + a2 * comp[i, 11],
+            a0 * comp[i, 6] + a1 * comp[i, 9] + a2 * comp[i, 12])
 
-    Work arrays: R, p (n, 3, 3)/(n, 3) relative transforms; Rb (3, 3), ob (3)
-    running base-frame pose; zo (n, 6) joint axis z_i and point o_i (base
-    frame); comp (n, 13) per link mass, first moment h (3) and inertia about
-    the base origin (9), suffix-summed in place into composites i..n.
+
+@njit(cache=True)
+def _crba_one(prm, q, R, p, comp, M):
+    """Mass matrix of one state into M (n, n), every quantity in link frames.
+
+    Work arrays: R, p (n, 3, 3)/(n, 3) relative transforms (filled here); comp (n, 13) per link
+    mass, first moment h = m c (3) and inertia about the frame origin J (9), in frame i, summed
+    outwards-in into the composites i..n (child i+1 carried into frame i by ``(R, p)_{i+1}``).
+    A unit acceleration of joint i about its axis z through o (frame i) at rest needs
+    ``F = z x (h - m o)`` and ``N0 = J z - h x (z x o)`` (moment about the frame origin);
+    ``M[i, i] = z . (N0 - o x F)``, and the wrench carried inwards frame by frame (as the
+    backward recursion of the RNEA) gives ``M[j, i]`` for ``j < i``.
     """
     n = prm.shape[0]
     _relative(prm, q, R, p)
-    for r_ in range(3):
-        ob[r_] = 0.0
-        for c_ in range(3):
-            Rb[r_, c_] = 1.0 if r_ == c_ else 0.0
     for i in range(n):
-        # joint i: axis z_i = Rb R_pre e_z through o_i = ob + Rb p_pre (Rb, ob: frame i-1)
-        zpre = (prm[i, 2], prm[i, 5], prm[i, 8])
-        ppre = _v(prm, i, _PPRE)
-        for k in range(3):
-            zo[i, k] = Rb[k, 0] * zpre[0] + Rb[k, 1] * zpre[1] + Rb[k, 2] * zpre[2]
-            zo[i, 3 + k] = ob[k] + Rb[k, 0] * ppre[0] + Rb[k, 1] * ppre[1] + Rb[k, 2] * ppre[2]
-        # frame i in the base frame: ob += Rb p_i, Rb = Rb R_i
-        pi = _v(p, i, 0)
-        o0 = ob[0] + Rb[0, 0] * pi[0] + Rb[0, 1] * pi[1] + Rb[0, 2] * pi[2]
-        o1 = ob[1] + Rb[1, 0] * pi[0] + Rb[1, 1] * pi[1] + Rb[1, 2] * pi[2]
-        o2 = ob[2] + Rb[2, 0] * pi[0] + Rb[2, 1] * pi[1] + Rb[2, 2] * pi[2]
-        ob[0] = o0
-        ob[1] = o1
-        ob[2] = o2
-        for r_ in range(3):
-            x0 = Rb[r_, 0]
-            x1 = Rb[r_, 1]
-            x2 = Rb[r_, 2]
-            Rb[r_, 0] = x0 * R[i, 0, 0] + x1 * R[i, 1, 0] + x2 * R[i, 2, 0]
-            Rb[r_, 1] = x0 * R[i, 0, 1] + x1 * R[i, 1, 1] + x2 * R[i, 2, 1]
-            Rb[r_, 2] = x0 * R[i, 0, 2] + x1 * R[i, 1, 2] + x2 * R[i, 2, 2]
-        # link i: mass, first moment about the base origin, inertia about the base origin
         m = prm[i, _MASS]
-        cl = _v(prm, i, _COM)
-        cb = (ob[0] + Rb[0, 0] * cl[0] + Rb[0, 1] * cl[1] + Rb[0, 2] * cl[2],
-              ob[1] + Rb[1, 0] * cl[0] + Rb[1, 1] * cl[1] + Rb[1, 2] * cl[2],
-              ob[2] + Rb[2, 0] * cl[0] + Rb[2, 1] * cl[1] + Rb[2, 2] * cl[2])
+        c = _v(prm, i, _COM)
         comp[i, 0] = m
-        comp[i, 1] = m * cb[0]
-        comp[i, 2] = m * cb[1]
-        comp[i, 3] = m * cb[2]
-        cc = _dot(cb, cb)
+        comp[i, 1] = m * c[0]
+        comp[i, 2] = m * c[1]
+        comp[i, 3] = m * c[2]
+        cc = _dot(c, c)
         for r_ in range(3):
-            # row r_ of Rb I_c: (Rb I)[r_, k] = sum_l Rb[r_, l] I[l, k]
-            t0 = Rb[r_, 0] * prm[i, _INER] + Rb[r_, 1] * prm[i, _INER + 3] + Rb[r_, 2] * prm[i, _INER + 6]
-            t1 = Rb[r_, 0] * prm[i, _INER + 1] + Rb[r_, 1] * prm[i, _INER + 4] + Rb[r_, 2] * prm[i, _INER + 7]
-            t2 = Rb[r_, 0] * prm[i, _INER + 2] + Rb[r_, 1] * prm[i, _INER + 5] + Rb[r_, 2] * prm[i, _INER + 8]
             for c_ in range(3):
-                v = t0 * Rb[c_, 0] + t1 * Rb[c_, 1] + t2 * Rb[c_, 2] - m * cb[r_] * cb[c_]
+                v = prm[i, _INER + 3 * r_ + c_] - m * c[r_] * c[c_]
                 if r_ == c_:
                     v += m * cc
                 comp[i, 4 + 3 * r_ + c_] = v
-    # composites i..n
-    for i in range(n - 2, -1, -1):
-        for k in range(13):
-            comp[i, k] += comp[i + 1, k]
+    for i in range(n - 1, 0, -1):          # composite i..n (complete) into frame i-1
+        m = comp[i, 0]
+        h = _mv(R, i, (comp[i, 1], comp[i, 2], comp[i, 3]))
+        pv = _v(p, i, 0)
+        T = (_rj_row(R, i, 0, comp), _rj_row(R, i, 1, comp), _rj_row(R, i, 2, comp))     # R J, by rows
+        pp = _dot(pv, pv)
+        ph = _dot(pv, h)
+        for r_ in range(3):
+            for c_ in range(3):
+                v = T[r_][0] * R[i, c_, 0] + T[r_][1] * R[i, c_, 1] + T[r_][2] * R[i, c_, 2]      # R J R^T
+                v += -m * pv[r_] * pv[c_] - pv[r_] * h[c_] - h[r_] * pv[c_]
+                if r_ == c_:
+                    v += m * pp + 2.0 * ph
+                comp[i - 1, 4 + 3 * r_ + c_] += v
+        comp[i - 1, 0] += m
+        comp[i - 1, 1] += m * pv[0] + h[0]
+        comp[i - 1, 2] += m * pv[1] + h[1]
+        comp[i - 1, 3] += m * pv[2] + h[2]
     for i in range(n):
-        z = _v(zo, i, 0)
-        o = _v(zo, i, 3)
+        z = _v(prm, i, _AXIS)
+        o = _v(prm, i, _PJ)
         mc = comp[i, 0]
         hc = (comp[i, 1], comp[i, 2], comp[i, 3])
-        F = _cross(z, _sub(hc, _scale(o, mc)))
-        Iz = (comp[i, 4] * z[0] + comp[i, 5] * z[1] + comp[i, 6] * z[2],
+        f = _cross(z, _sub(hc, _scale(o, mc)))
+        Jz = (comp[i, 4] * z[0] + comp[i, 5] * z[1] + comp[i, 6] * z[2],
               comp[i, 7] * z[0] + comp[i, 8] * z[1] + comp[i, 9] * z[2],
               comp[i, 10] * z[0] + comp[i, 11] * z[1] + comp[i, 12] * z[2])
-        N0 = _sub(Iz, _cross(hc, _cross(z, o)))
-        for j in range(i + 1):
-            oj = _v(zo, j, 3)
-            v = _dot(_v(zo, j, 0), _sub(N0, _cross(oj, F)))
+        nm = _sub(Jz, _cross(hc, _cross(z, o)))
+        M[i, i] = _dot(z, _sub(nm, _cross(o, f)))
+        for j in range(i - 1, -1, -1):     # the wrench into frame j
+            f = _mv(R, j + 1, f)
+            nm = _add(_mv(R, j + 1, nm), _cross(_v(p, j + 1, 0), f))
+            v = _dot(_v(prm, j, _AXIS), _sub(nm, _cross(_v(prm, j, _PJ), f)))
             M[j, i] = v
             M[i, j] = v
 
@@ -308,12 +307,9 @@ def _crba_kernel(prm, q):
     M = np.empty((N, n, n))
     R = np.empty((n, 3, 3))
     p = np.empty((n, 3))
-    Rb = np.empty((3, 3))
-    ob = np.empty(3)
-    zo = np.empty((n, 6))
     comp = np.empty((n, 13))
     for s in range(N):
-        _crba_one(prm, q[s], R, p, Rb, ob, zo, comp, M[s])
+        _crba_one(prm, q[s], R, p, comp, M[s])
     return M
 
 
@@ -371,16 +367,13 @@ def _fd_kernel(prm, q, qd, tau, g, rtol):
     p = np.empty((n, 3))
     F = np.empty((n, 3))
     Nm = np.empty((n, 3))
-    Rb = np.empty((3, 3))
-    ob = np.empty(3)
-    zo = np.empty((n, 6))
     comp = np.empty((n, 13))
     M = np.empty((n, n))
     h = np.empty(n)
     bad = -1
     for s in range(N):
         _rnea_one(prm, q[s], qd[s], zero, g, R, p, F, Nm, h)
-        _crba_one(prm, q[s], R, p, Rb, ob, zo, comp, M)
+        _crba_one(prm, q[s], R, p, comp, M)
         x = qdd[s]
         for i in range(n):
             x[i] = tau[s, i] - h[i]
@@ -412,8 +405,7 @@ def rnea_single(prm, q, qd, qdd, g, out):
 def crba_single(prm, q, out):
     """Mass matrix of one state (n,) into ``out`` (n, n)."""
     n = prm.shape[0]
-    _crba_one(prm, q, np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty(3), np.empty((n, 6)),
-              np.empty((n, 13)), out)
+    _crba_one(prm, q, np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 13)), out)
 
 
 @njit(cache=True)
@@ -424,7 +416,7 @@ def forward_dynamics_single(prm, q, qd, tau, g, rtol, out):
     p = np.empty((n, 3))
     M = np.empty((n, n))
     _rnea_one(prm, q, qd, np.zeros(n), g, R, p, np.empty((n, 3)), np.empty((n, 3)), out)
-    _crba_one(prm, q, R, p, np.empty((3, 3)), np.empty(3), np.empty((n, 6)), np.empty((n, 13)), M)
+    _crba_one(prm, q, R, p, np.empty((n, 13)), M)
     for i in range(n):
         out[i] = tau[i] - out[i]
     if _cholesky_solve(M, out, rtol):

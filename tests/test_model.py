@@ -192,7 +192,7 @@ def _inertia_free_wrist(seed=31):
     M is singular in exact arithmetic and only round-off keeps its last pivot off zero, like the zero
     wrist inertias of the UR5 in Corke's toolbox."""
     base = random_robot(seed=seed, n=4, convention="standard")
-    last = dataclasses.replace(base.links[-1], a=0.0, alpha=0.0, theta=0.0, d=0.1, com=(0.0, 0.0, -0.05),
+    last = dataclasses.replace(base.links[-1], a=0.0, alpha=0.0, theta=0.0, d=0.2, com=(0.0, 0.0, 0.13),
                                inertia=((0.0, 0.0, 0.0),) * 3)
     return base.replace(links=base.links[:-1] + (last,), name="inertia-free wrist")
 
@@ -216,7 +216,7 @@ def test_singular_mass_matrix_raises_naming_robot_and_state(backend, make):
     with pytest.raises(SingularMassMatrixError, match=rf"{robot.name}.*singular at q = \[{float(q[2, 0])!r}, "):
         model.forward_dynamics(q[2], np.zeros(4), np.ones(4))
     # every state, not only those where round-off happens to leave the last pivot <= 0 (about half
-    # of them in the base-frame composite-rigid-body M of the compiled backend)
+    # of them with this arm in the compiled backend: a pivot of about 1e-17 kg m^2 is left)
     for qk in rng.uniform(-np.pi, np.pi, (40, 4)):
         with pytest.raises(SingularMassMatrixError):
             model.forward_dynamics(qk, np.zeros(4), np.ones(4))
@@ -349,3 +349,15 @@ def test_simulate_and_controllers_take_a_model():
     ct = ComputedTorque(gen, 25.0, 10.0, [0.3, -0.4])
     assert np.allclose(ct.output(0.0, q0, qd0), ComputedTorque(robot, 25.0, 10.0, [0.3, -0.4]).output(0.0, q0, qd0),
                        rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_mass_matrix_keeps_small_wrist_entries():
+    """The compiled composite-rigid-body M works in link frames: its wrist block (entries near 1e-3 of
+    the largest) agrees with the reference to round-off of its own size (a base-frame form lost
+    about 1e-13 of it on the PUMA 600)."""
+    for name in ("puma600", "irb140"):
+        robot = load_robot(name)
+        q = states(6, seed=21, N=500)[0]
+        M = compile(robot, "numba").mass_matrix(q)[:, 3:, 3:]
+        ref = compile(robot, "numpy").mass_matrix(q)[:, 3:, 3:]
+        assert np.max(np.abs(M - ref)) / np.max(np.abs(ref)) < 1e-14, name
