@@ -31,6 +31,7 @@ import scipy.optimize
 
 from .estimation import rls_update
 from .kinematics import as_batch, packed
+from .model import as_robot
 from .reference import forward_recursion
 from .robot import Robot, RobotDataError
 from .trajectories import Trajectory
@@ -59,6 +60,7 @@ def inertial_parameters(robot) -> np.ndarray:
     >>> print(np.round(inertial_parameters(load_robot("planar_2r"))[:5], 4))
     [ 1.     -0.5     0.      0.      0.    ]
     """
+    robot = as_robot(robot)
     out = []
     for ln in robot.links:
         c = np.asarray(ln.com)
@@ -73,6 +75,7 @@ def robot_from_parameters(robot, phi, name=None) -> Robot:
     A link with zero mass must have zero first moments and inertia.  The result may be unphysical
     (identified parameters need not be): such links are accepted and flagged ``accept_unphysical``.
     """
+    robot = as_robot(robot)
     phi = np.asarray(phi, dtype=float).reshape(robot.n, 10)
     links = []
     for ln, p in zip(robot.links, phi):
@@ -127,6 +130,7 @@ def regressor(robot, q, qd, qdd, gravity=None) -> np.ndarray:
         Row i: joint i's torque [N m] per unit of each parameter; columns in the order of
         :func:`inertial_parameters`.  Upper block-triangular: joint i sees links i..n only.
     """
+    robot = as_robot(robot)
     qb, single = as_batch(q, robot.n)
     qdb, _ = as_batch(qd, robot.n, "qd")
     qddb, _ = as_batch(qdd, robot.n, "qdd")
@@ -175,6 +179,7 @@ def symbolic_regressor(robot):
         The symbolic robot (joint symbols ``q``, ``qd``, ``qdd``, ``c``, ``s``), the 10 n parameter symbols,
         and ``Y`` (n x 10 n), free of the parameters.
     """
+    robot = as_robot(robot)
     import sympy as sp
 
     from . import newton_euler, symbolic
@@ -276,6 +281,7 @@ def base_parameters(robot, n_samples: int = 400, seed: int = 0, tol: float = 1e-
     ``unidentifiable``) rather than estimated, so an identified model never puts mass where there is
     no body.
     """
+    robot = as_robot(robot)
     rng = np.random.default_rng(seed)
     n = robot.n
     q = rng.uniform(-np.pi, np.pi, (n_samples, n))
@@ -364,6 +370,7 @@ class FourierTrajectory(Trajectory):
 def joint_bounds(robot):
     """``(lo, hi, qd_max)`` arrays (n,) from the robot file: joint ranges [rad] (default +-pi) and speeds
     [rad/s] (default 3 rad/s) for links that give none; the bounds of :func:`optimize_excitation`."""
+    robot = as_robot(robot)
     lo = np.array([ln.q_limits[0] if ln.q_limits else -np.pi for ln in robot.links])
     hi = np.array([ln.q_limits[1] if ln.q_limits else np.pi for ln in robot.links])
     vmax = np.array([ln.qd_max if ln.qd_max else 3.0 for ln in robot.links])
@@ -376,6 +383,7 @@ def condition_number(robot, base: "BaseParameters", traj, t, scaled: bool = Fals
     ``scaled=True`` first divides every column by its norm (a change of the parameters' units, which
     the unscaled number depends on); the unscaled number is the one the course reports and minimises.
     """
+    robot = as_robot(robot)
     q, qd, qdd = traj(t)
     Wb = base.base_regressor(regressor(robot, q, qd, qdd)).reshape(-1, base.count)
     if scaled:
@@ -400,6 +408,7 @@ def optimize_excitation(robot, base: BaseParameters, *, harmonics: int = 5, f: f
     (FourierTrajectory, float)
         The trajectory and the condition number of its base regressor (over ``n_samples`` points).
     """
+    robot = as_robot(robot)
     rng = np.random.default_rng(seed)
     n = robot.n
     lo, hi, vmax = joint_bounds(robot)
@@ -538,6 +547,7 @@ def least_squares(robot, base: BaseParameters, data: Measurements, *, weighted: 
     are divided by it before solving again, so the small wrist torques are not drowned by the large
     shoulder ones; ``sigma`` is then the weighted residual level (1 when the weights are right).
     """
+    robot = as_robot(robot)
     Wfull = base.base_regressor(regressor(robot, data.q, data.qd, data.qdd))          # (N, n, b)
     tau = np.asarray(data.tau)
     scale = np.ones(tau.shape[1])
@@ -570,6 +580,7 @@ def recursive_least_squares(robot, base: BaseParameters, data: Measurements, *, 
     ndarray, shape (N, b)
         The estimate after each sample.
     """
+    robot = as_robot(robot)
 
     W = base.base_regressor(regressor(robot, data.q, data.qd, data.qdd))     # (N, n, b)
     b = base.count

@@ -58,6 +58,7 @@ else:
     threading.Thread(target=_fast.prewarm, name="course_lib numba set-up", daemon=True).start()
 
 __all__ = ["Model", "NumpyModel", "NumbaModel", "GeneratedModel", "BACKENDS", "backend_class", "compile", "model_for",
+           "as_robot",
            "default_backend", "SingularMassMatrixError", "SINGULAR_PIVOT_RTOL"]
 
 #: Relative pivot tolerance of the Cholesky factorisation: ``M`` counts as singular when a pivot
@@ -478,6 +479,11 @@ def compile(robot, backend=None, **options) -> Model:
         robot = robot.robot
     backend = default_backend() if backend is None else backend
     return backend_class(backend)(robot, **options)
+
+
+def as_robot(robot_or_model):
+    """The robot of a model, or the robot itself: for the functions that read a robot's data."""
+    return robot_or_model.robot if isinstance(robot_or_model, Model) else robot_or_model
 
 
 def model_for(robot_or_model, backend=None) -> Model:

@@ -361,3 +361,14 @@ def test_compiled_mass_matrix_keeps_small_wrist_entries():
         M = compile(robot, "numba").mass_matrix(q)[:, 3:, 3:]
         ref = compile(robot, "numpy").mass_matrix(q)[:, 3:, 3:]
         assert np.max(np.abs(M - ref)) / np.max(np.abs(ref)) < 1e-14, name
+
+
+def test_identification_takes_a_model():
+    from course_lib import identification as ident
+
+    robot = get_robot("random_std_3")
+    model = compile(robot, "generated")
+    q, qd, qdd, _ = states(3, seed=31, N=4)
+    Y = ident.regressor(model, q, qd, qdd)
+    assert np.array_equal(Y, ident.regressor(robot, q, qd, qdd))
+    assert rel(np.einsum("Sij,j->Si", Y, ident.inertial_parameters(model)), model.inverse_dynamics(q, qd, qdd)) < RTOL
