@@ -128,6 +128,7 @@ class Progress:
 
 
 def check_vector(x, n, name):
+    """``x`` as a finite float vector of shape (n,), or a ValueError naming ``name`` and the value."""
     a = np.asarray(x, dtype=float)
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},) for this {n}-joint robot; got shape {a.shape}: {x!r}")
@@ -137,6 +138,7 @@ def check_vector(x, n, name):
 
 
 def check_positive(x, name):
+    """``x`` as a positive finite float, or a ValueError naming ``name`` and the value."""
     try:
         v = float(x)
     except (TypeError, ValueError):

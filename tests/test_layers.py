@@ -3,7 +3,7 @@
 * the data layer (``robot.py``) imports nothing of the computing layers;
 * the textbook stack never imports the thesis reproductions (``course_lib.theses``), except the two
   doors kept for the notebooks: ``adaptive`` re-exports Son's experiments on first use, and the old
-  module name ``son_closed_form`` is the moved module (and the command line sits above everything);
+  module name ``son_closed_form`` re-exports the moved module (and the command line sits above everything);
 * no module imports another module's private names (the viewer's ``viz`` -> ``meshcat_server`` is
   the viewer work's to remove);
 * a generated module imports nothing of course_lib.
@@ -41,7 +41,7 @@ def test_layers(path):
         if not rel.startswith("theses") and rel not in DOORS_TO_THESES:
             assert not target.startswith("theses"), f"{rel} imports the thesis reproductions ({target})"
         if (rel, target) not in PRIVATE_IMPORTS_LEFT and not rel.startswith(target.replace(".", "/")):
-            private = [n for n in names if n.startswith("_") and n != "__version__"]
+            private = [n for n in names if n.startswith("_") and not (n.startswith("__") and n.endswith("__"))]
             assert not private, f"{rel} imports private names {private} of {target}"
 
 

@@ -11,7 +11,10 @@ import course_lib
 MODULES = ["course_lib.robot", "course_lib.kinematics", "course_lib.dynamics", "course_lib.son_closed_form",
            "course_lib.simulate", "course_lib.integrators", "course_lib.chaos", "course_lib.plotting",
            "course_lib.trajectories", "course_lib.controllers", "course_lib.adaptive", "course_lib.identification",
-           "course_lib.grading", "course_lib.exercises", "course_lib.viz", "course_lib.widgets"]
+           "course_lib.grading", "course_lib.exercises", "course_lib.viz", "course_lib.widgets",
+           "course_lib.model", "course_lib.reference", "course_lib.estimation", "course_lib.resources",
+           "course_lib.plant", "course_lib.sources", "course_lib.batch", "course_lib.random_robot",
+           "course_lib.pinocchio_model", "course_lib.theses.son_stc", "course_lib.theses.son_closed_form"]
 
 
 @pytest.mark.parametrize("modname", MODULES)

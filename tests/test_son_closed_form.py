@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from course_lib import dynamics, load_robot
-from course_lib import son_closed_form as scf
+from course_lib.theses import son_closed_form as scf
 
 from conftest import seed_path
 
