@@ -10,7 +10,9 @@ regenerate [WHAT ...]
     Rewrite the generated package data: ``derived`` (the generated dynamics modules and their
     summary), ``stc`` (Son's self-tuning-controller seed table), ``identification`` (the exciting
     trajectories), ``errata`` (the effect columns of Son's errata table; needs the thesis text in
-    ``$COURSE_SEEDS_DIR``); default all four.  The one way to regenerate them.
+    ``$COURSE_SEEDS_DIR``), ``keys`` (the answer keys of the check cells, from a trusted run of the
+    instructor notebooks; ``--check`` only reports, ``--only NN`` limits it to some notebooks);
+    default all of them.  The one way to regenerate them.
 warm
     Compile the numba kernels once into their on-disk cache (``make`` runs it after installing), so
     that a fresh kernel's first dynamics call takes milliseconds, not seconds.
@@ -98,20 +100,43 @@ def _regenerate_errata():
         raise CommandError(str(exc)) from None
 
 
-#: What ``regenerate`` can rewrite, in its order.
+def _regenerate_keys(check=False, only=None):
+    from .grading import GradingSetupError, update_keys
+
+    try:
+        changed = update_keys(check_only=check, only=only)
+    except GradingSetupError as exc:
+        raise CommandError(str(exc)) from None
+    for line in changed:
+        print(("would update " if check else "updated ") + line)
+    return changed
+
+
+#: What ``regenerate`` can rewrite, in its order (``keys``: the answer keys of the check cells).
 REGENERATE = {"derived": _regenerate_derived, "stc": _regenerate_stc,
-              "identification": _regenerate_identification, "errata": _regenerate_errata}
+              "identification": _regenerate_identification, "errata": _regenerate_errata,
+              "keys": _regenerate_keys}
 
 
 def _cmd_regenerate(args) -> int:
     unknown = [w for w in args.what if w not in REGENERATE]
     if unknown:
         raise CommandError(f"regenerate: unknown {unknown}; choose from {', '.join(REGENERATE)}")
-    for what in args.what or list(REGENERATE):
+    what = args.what or list(REGENERATE)
+    if (args.check or args.only) and what != ["keys"]:
+        raise CommandError("regenerate: --check and --only apply to 'keys' alone (python -m course_lib regenerate "
+                           "keys --check)")
+    status = 0
+    for item in what:
         t0 = time.perf_counter()
-        done = REGENERATE[what]()
-        print(f"regenerated {what}: {done} ({time.perf_counter() - t0:.1f} s)", flush=True)
-    return 0
+        if item == "keys":
+            changed = REGENERATE[item](check=args.check, only=args.only)
+            done = f"{len(changed)} change(s)" if changed else "everything up to date"
+            status = 1 if (args.check and changed) else status
+        else:
+            done = REGENERATE[item]()
+        print(f"regenerated {item}: {done} ({time.perf_counter() - t0:.1f} s)", flush=True)
+    return status
 
 
 def _cmd_warm(args) -> int:
@@ -149,9 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="derivation route (default: newton-euler)")
     d.add_argument("-o", "--output", required=True, help="path of the module to write (.py)")
     d.set_defaults(func=_cmd_derive)
-    r = sub.add_parser("regenerate", help="rewrite the generated package data",
-                       description="Rewrite the generated files of the package data (default: all).")
+    r = sub.add_parser("regenerate", help="rewrite the generated files of the course",
+                       description="Rewrite the generated files (default: all): the package data, and 'keys', the "
+                                   "answer keys of the check cells of the instructor notebooks from a trusted run.")
     r.add_argument("what", nargs="*", metavar="WHAT", help=f"one or more of {', '.join(REGENERATE)} (default: all)")
+    r.add_argument("--check", action="store_true", help="keys: only report what would change; exit 1 if anything would")
+    r.add_argument("--only", nargs="+", default=None, metavar="NN", help="keys: only notebooks whose names start so")
     r.set_defaults(func=_cmd_regenerate)
     w = sub.add_parser("warm", help="compile the numba kernels into their cache")
     w.set_defaults(func=_cmd_warm)
