@@ -6,6 +6,17 @@ derive ROBOT --method newton-euler|lagrange -o MODULE.py
     Derive the dynamics of a robot file symbolically and write a standalone numpy module
     (:mod:`course_lib.codegen`); prints the operation counts and the time taken.
 
+regenerate [WHAT ...]
+    Rewrite the generated package data: ``derived`` (the generated dynamics modules and their
+    summary), ``stc`` (Son's self-tuning-controller seed table), ``identification`` (the exciting
+    trajectories), ``errata`` (the effect columns of Son's errata table; needs the thesis text in
+    ``$COURSE_SEEDS_DIR``), ``keys`` (the answer keys of the check cells, from a trusted run of the
+    instructor notebooks; ``--check`` only reports, ``--only NN`` limits it to some notebooks);
+    default all of them.  The one way to regenerate them.
+warm
+    Compile the numba kernels once into their on-disk cache (``make`` runs it after installing), so
+    that a fresh kernel's first dynamics call takes milliseconds, not seconds.
+
 release DIR
     Write the student release of the notebooks into DIR (:mod:`course_lib.grading`).
 grade DIR
@@ -36,6 +47,10 @@ def _cmd_derive(args) -> int:
         robot = load_robot(args.robot)
     except RobotDataError as exc:
         raise CommandError(str(exc)) from None
+    try:
+        codegen.check_writable(args.output)            # before the derivation, not after it
+    except codegen.OutputError as exc:
+        raise CommandError(str(exc)) from None
     t0 = time.perf_counter()
     module = codegen.generate(robot, args.method)
     try:
@@ -45,27 +60,115 @@ def _cmd_derive(args) -> int:
     elapsed = time.perf_counter() - t0
     print(f"wrote {path}: {robot.name}, {robot.n} joints, {args.method} route")
     for name, ops in module.operations.items():
-        parts = ", ".join(f"{k} {ops[k]}" for k in codegen._OPS)
+        parts = ", ".join(f"{k} {ops[k]}" for k in codegen.OPERATIONS)
         print(f"  {name}: {ops['total']} operations ({parts}); {ops['sincos']} sin/cos")
     print(f"  time: derivation {module.seconds['derivation']:.2f} s, "
           f"code generation {module.seconds['code generation']:.2f} s, total {elapsed:.2f} s")
     return 0
 
 
-def _cmd_regenerate(args) -> int:
-    changed = []
-    if "keys" in args.what:
-        from .grading import GradingSetupError, update_keys
+def _regenerate_derived():
+    from . import codegen
 
-        try:
-            changed += update_keys(check_only=args.check, only=args.only)
-        except GradingSetupError as exc:
-            raise CommandError(str(exc)) from None
+    summary = codegen.write_derived(codegen.derived_dir())
+    return f"{len(summary)} modules and summary.json in {codegen.derived_dir()}"
+
+
+def _regenerate_stc():
+    from .theses.son_stc import SEED_TABLE_PATH, TABLE_READINGS, seed_table, write_seed_table
+
+    rows = []
+    for name in TABLE_READINGS:
+        rows += seed_table(name, tests=(1, 2, 3), seeds=range(20))
+    write_seed_table(rows, SEED_TABLE_PATH)
+    return f"{len(rows)} rows in {SEED_TABLE_PATH}"
+
+
+def _regenerate_identification():
+    from .identification import write_excitation
+
+    out = [write_excitation(name) for name in ("irb140", "puma600")]
+    return "; ".join(f"{path.name} (condition number {cond:.1f})" for path, cond in out)
+
+
+def _regenerate_errata():
+    from .theses import son_closed_form
+
+    try:
+        return f"{son_closed_form.write_errata(None)}"
+    except FileNotFoundError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def _regenerate_keys(check=False, only=None):
+    from .grading import GradingSetupError, update_keys
+
+    try:
+        changed = update_keys(check_only=check, only=only)
+    except GradingSetupError as exc:
+        raise CommandError(str(exc)) from None
     for line in changed:
-        print(("would update " if args.check else "updated ") + line)
-    if not changed:
-        print("everything up to date")
-    return 1 if (args.check and changed) else 0
+        print(("would update " if check else "updated ") + line)
+    return changed
+
+
+#: What ``regenerate`` can rewrite, in its order (``keys``: the answer keys of the check cells).
+def _regenerate_j4yy():
+    from .theses import son_j4yy
+
+    return f"{son_j4yy.main([])}"
+
+
+def _regenerate_slow():
+    from .theses import son_claims
+
+    return f"{son_claims.main([])}"
+
+
+REGENERATE = {"derived": _regenerate_derived, "stc": _regenerate_stc,
+              "identification": _regenerate_identification, "errata": _regenerate_errata,
+              "j4yy": _regenerate_j4yy, "slow": _regenerate_slow, "keys": _regenerate_keys}
+
+
+def _cmd_regenerate(args) -> int:
+    unknown = [w for w in args.what if w not in REGENERATE]
+    if unknown:
+        raise CommandError(f"regenerate: unknown {unknown}; choose from {', '.join(REGENERATE)}")
+    what = args.what or list(REGENERATE)
+    if (args.check or args.only) and what != ["keys"]:
+        raise CommandError("regenerate: --check and --only apply to 'keys' alone (python -m course_lib regenerate "
+                           "keys --check)")
+    status = 0
+    for item in what:
+        t0 = time.perf_counter()
+        if item == "keys":
+            changed = REGENERATE[item](check=args.check, only=args.only)
+            done = f"{len(changed)} change(s)" if changed else "everything up to date"
+            status = 1 if (args.check and changed) else status
+        else:
+            done = REGENERATE[item]()
+        print(f"regenerated {item}: {done} ({time.perf_counter() - t0:.1f} s)", flush=True)
+    return status
+
+
+def _cmd_warm(args) -> int:
+    import numpy as np
+
+    from .model import compile, default_backend
+    from .robot import load_robot
+
+    if default_backend() != "numba":
+        print("numba is not installed: nothing to compile (the numpy backend needs no warming)")
+        return 0
+    t0 = time.perf_counter()
+    model = compile(load_robot("puma600"), "numba")
+    z = np.zeros(model.n)
+    for q in (z, np.zeros((2, model.n))):
+        model.inverse_dynamics(q, q, q)
+        model.mass_matrix(q)
+        model.forward_dynamics(q, q, q)
+    print(f"numba kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,15 +186,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="derivation route (default: newton-euler)")
     d.add_argument("-o", "--output", required=True, help="path of the module to write (.py)")
     d.set_defaults(func=_cmd_derive)
+    r = sub.add_parser("regenerate", help="rewrite the generated files of the course",
+                       description="Rewrite the generated files (default: all): the package data, and 'keys', the "
+                                   "answer keys of the check cells of the instructor notebooks from a trusted run.")
+    r.add_argument("what", nargs="*", metavar="WHAT", help=f"one or more of {', '.join(REGENERATE)} (default: all)")
+    r.add_argument("--check", action="store_true", help="keys: only report what would change; exit 1 if anything would")
+    r.add_argument("--only", nargs="+", default=None, metavar="NN", help="keys: only notebooks whose names start so")
+    r.set_defaults(func=_cmd_regenerate)
+    w = sub.add_parser("warm", help="compile the numba kernels into their cache")
+    w.set_defaults(func=_cmd_warm)
     from .grading import add_commands
     add_commands(sub)
-    r = sub.add_parser("regenerate", help="regenerate generated files of the course",
-                       description="Regenerate generated files: 'keys' recomputes the answer keys of the "
-                                   "check cells of the instructor notebooks from a trusted run.")
-    r.add_argument("what", nargs="*", choices=["keys"], default=["keys"])
-    r.add_argument("--check", action="store_true", help="only report what would change; exit 1 if anything would")
-    r.add_argument("--only", nargs="+", default=None, metavar="NN", help="only notebooks whose names start so")
-    r.set_defaults(func=_cmd_regenerate)
     return parser
 
 

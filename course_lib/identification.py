@@ -29,12 +29,15 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .dynamics import _forward_recursion
-from .kinematics import as_batch
+from .estimation import rls_update
+from .kinematics import as_batch, packed
+from .model import as_robot
+from .reference import forward_recursion
 from .robot import Robot, RobotDataError
 from .trajectories import Trajectory
 
 __all__ = [
+    "EXCITATION_SETTINGS", "write_excitation",
     "PARAMETER_NAMES", "inertial_parameters", "robot_from_parameters", "regressor", "symbolic_regressor", "BaseParameters",
     "base_parameters", "FourierTrajectory", "joint_bounds", "condition_number", "optimize_excitation", "Measurements", "fourier_fit", "measure",
     "Estimate", "least_squares", "recursive_least_squares",
@@ -57,6 +60,7 @@ def inertial_parameters(robot) -> np.ndarray:
     >>> print(np.round(inertial_parameters(load_robot("planar_2r"))[:5], 4))
     [ 1.     -0.5     0.      0.      0.    ]
     """
+    robot = as_robot(robot)
     out = []
     for ln in robot.links:
         c = np.asarray(ln.com)
@@ -71,6 +75,7 @@ def robot_from_parameters(robot, phi, name=None) -> Robot:
     A link with zero mass must have zero first moments and inertia.  The result may be unphysical
     (identified parameters need not be): such links are accepted and flagged ``accept_unphysical``.
     """
+    robot = as_robot(robot)
     phi = np.asarray(phi, dtype=float).reshape(robot.n, 10)
     links = []
     for ln, p in zip(robot.links, phi):
@@ -125,15 +130,16 @@ def regressor(robot, q, qd, qdd, gravity=None) -> np.ndarray:
         Row i: joint i's torque [N m] per unit of each parameter; columns in the order of
         :func:`inertial_parameters`.  Upper block-triangular: joint i sees links i..n only.
     """
+    robot = as_robot(robot)
     qb, single = as_batch(q, robot.n)
     qdb, _ = as_batch(qd, robot.n, "qd")
     qddb, _ = as_batch(qdd, robot.n, "qdd")
     N = max(qb.shape[0], qdb.shape[0], qddb.shape[0])
     qb, qdb, qddb = (np.broadcast_to(a, (N, robot.n)) for a in (qb, qdb, qddb))
     g = np.asarray(robot.gravity if gravity is None else gravity, dtype=float)
-    P = robot.packed
+    P = packed(robot)
     n = robot.n
-    R, p, kin = _forward_recursion(P, qb, qdb, qddb, g)
+    R, p, kin = forward_recursion(P, qb, qdb, qddb, g)
     blocks = []                                   # per link: wrench (F; N about origin) per parameter, (N, 6, 10)
     for w, wd, a in kin:
         B = np.zeros((N, 6, 10))
@@ -173,6 +179,7 @@ def symbolic_regressor(robot):
         The symbolic robot (joint symbols ``q``, ``qd``, ``qdd``, ``c``, ``s``), the 10 n parameter symbols,
         and ``Y`` (n x 10 n), free of the parameters.
     """
+    robot = as_robot(robot)
     import sympy as sp
 
     from . import newton_euler, symbolic
@@ -274,6 +281,7 @@ def base_parameters(robot, n_samples: int = 400, seed: int = 0, tol: float = 1e-
     ``unidentifiable``) rather than estimated, so an identified model never puts mass where there is
     no body.
     """
+    robot = as_robot(robot)
     rng = np.random.default_rng(seed)
     n = robot.n
     q = rng.uniform(-np.pi, np.pi, (n_samples, n))
@@ -362,6 +370,7 @@ class FourierTrajectory(Trajectory):
 def joint_bounds(robot):
     """``(lo, hi, qd_max)`` arrays (n,) from the robot file: joint ranges [rad] (default +-pi) and speeds
     [rad/s] (default 3 rad/s) for links that give none; the bounds of :func:`optimize_excitation`."""
+    robot = as_robot(robot)
     lo = np.array([ln.q_limits[0] if ln.q_limits else -np.pi for ln in robot.links])
     hi = np.array([ln.q_limits[1] if ln.q_limits else np.pi for ln in robot.links])
     vmax = np.array([ln.qd_max if ln.qd_max else 3.0 for ln in robot.links])
@@ -374,6 +383,7 @@ def condition_number(robot, base: "BaseParameters", traj, t, scaled: bool = Fals
     ``scaled=True`` first divides every column by its norm (a change of the parameters' units, which
     the unscaled number depends on); the unscaled number is the one the course reports and minimises.
     """
+    robot = as_robot(robot)
     q, qd, qdd = traj(t)
     Wb = base.base_regressor(regressor(robot, q, qd, qdd)).reshape(-1, base.count)
     if scaled:
@@ -398,6 +408,7 @@ def optimize_excitation(robot, base: BaseParameters, *, harmonics: int = 5, f: f
     (FourierTrajectory, float)
         The trajectory and the condition number of its base regressor (over ``n_samples`` points).
     """
+    robot = as_robot(robot)
     rng = np.random.default_rng(seed)
     n = robot.n
     lo, hi, vmax = joint_bounds(robot)
@@ -434,6 +445,34 @@ class Measurements:
     qd: np.ndarray
     qdd: np.ndarray
     tau: np.ndarray
+
+
+#: Settings of the stored exciting trajectories (``course_lib/data/identification``).
+EXCITATION_SETTINGS = dict(harmonics=5, f=0.1, n_samples=100, seed=0, starts=20, maxiter=40, margin=0.9)
+
+
+def write_excitation(name: str, path=None):
+    """Re-optimise the exciting trajectory of a shipped robot and write it (minutes on 2 cores).
+
+    ``python -m course_lib regenerate identification`` calls it for the IRB 140 and the PUMA 600;
+    default path: the package data ``identification/<name>_excitation.toml``.  Returns the path and
+    the condition number reached.
+    """
+    from .resources import data_path
+    from .robot import load_robot
+
+    robot = load_robot(name)
+    base = base_parameters(robot)
+    path = data_path("identification", f"{name}_excitation.toml") if path is None else path
+    traj, _ = optimize_excitation(robot, base, **EXCITATION_SETTINGS)
+    t = np.arange(1000) / (1000 * EXCITATION_SETTINGS["f"])
+    cond = condition_number(robot, base, traj, t)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(f"# Exciting trajectory for {robot.name}: a finite Fourier series (Swevers et al. 1997) whose stacked\n"
+                 f"# base regressor has a small condition number.  Written by python -m course_lib regenerate\n"
+                 f"# identification; settings: {EXCITATION_SETTINGS}.\n"
+                 + traj.to_toml(robot=name, base_parameters=base.count, condition_number=round(cond, 3)))
+    return path, cond
 
 
 def fourier_fit(t, q, f: float, harmonics: int):
@@ -508,6 +547,7 @@ def least_squares(robot, base: BaseParameters, data: Measurements, *, weighted: 
     are divided by it before solving again, so the small wrist torques are not drowned by the large
     shoulder ones; ``sigma`` is then the weighted residual level (1 when the weights are right).
     """
+    robot = as_robot(robot)
     Wfull = base.base_regressor(regressor(robot, data.q, data.qd, data.qdd))          # (N, n, b)
     tau = np.asarray(data.tau)
     scale = np.ones(tau.shape[1])
@@ -531,7 +571,7 @@ def recursive_least_squares(robot, base: BaseParameters, data: Measurements, *, 
                             p0: float = 1e6, beta0=None):
     """The same estimate by recursive least squares, one sample at a time.
 
-    Uses :func:`course_lib.adaptive.rls_update` (the estimator of Son's self-tuning controller, eq
+    Uses :func:`course_lib.estimation.rls_update` (the estimator of Son's self-tuning controller, eq
     5.15-5.16), here on the physical regressor: each sample brings n equations (one per joint), taken in
     turn.  With ``forgetting = 1`` and a large ``p0`` it converges to the batch least-squares estimate.
 
@@ -540,7 +580,7 @@ def recursive_least_squares(robot, base: BaseParameters, data: Measurements, *, 
     ndarray, shape (N, b)
         The estimate after each sample.
     """
-    from .adaptive import rls_update
+    robot = as_robot(robot)
 
     W = base.base_regressor(regressor(robot, data.q, data.qd, data.qdd))     # (N, n, b)
     b = base.count

@@ -276,7 +276,7 @@ NUMBA_CELL = textwrap.dedent("""
     import numpy as np
     from course_lib import load_robot, dynamics as D, dynamics_fast as F
     r = load_robot("puma600")
-    q = np.linspace(-1, 1, 6)
+    q = np.linspace(-1, 1, 12).reshape(2, 6)    # a batch: the batch kernels (one state has its own)
     tau = D.inverse_dynamics(r, q, q, q, impl="numba")
     print(float(np.abs(D.forward_dynamics(r, q, q, tau, impl="numba") - q).max()) < 1e-9,
           F._rnea_kernel.stats.cache_hits.total() > 0, F._fd_kernel.stats.cache_misses.total())

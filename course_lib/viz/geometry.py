@@ -125,7 +125,9 @@ def scene_items(robot, frames: bool = True, com: bool = True, payload=None) -> l
     -------
     list of items with ``frame``, ``name``, ``kind``, ``size``, ``color``, ``pose``.
     """
-    P = robot.packed
+    from ..kinematics import packed
+
+    P = packed(robot)
     L = arm_scale(robot)
     r = 0.035 * L
     items: list[Item] = [Item(0, "base", "cylinder", (0.5 * r, 3.0 * r), COLORS["base"],
