@@ -214,10 +214,16 @@ def test_cli_regenerate_and_warm(capsys, monkeypatch):
 
     done = []
     for name in cli.REGENERATE:
-        monkeypatch.setitem(cli.REGENERATE, name, lambda name=name: done.append(name) or "ok")
-    assert main(["regenerate"]) == 0 and done == ["derived", "stc", "identification", "errata"]
-    assert main(["regenerate", "stc", "derived"]) == 0 and done[4:] == ["stc", "derived"]
-    assert "regenerated stc: ok" in capsys.readouterr().out
+        monkeypatch.setitem(cli.REGENERATE, name, lambda name=name, **kw: done.append((name, kw)) or [])
+    assert main(["regenerate"]) == 0
+    assert [d[0] for d in done] == ["derived", "stc", "identification", "errata", "keys"]
+    assert done[-1][1] == {"check": False, "only": None}
+    assert main(["regenerate", "stc", "derived"]) == 0 and [d[0] for d in done[5:]] == ["stc", "derived"]
+    assert "regenerated stc:" in capsys.readouterr().out
+    assert main(["regenerate", "keys", "--check", "--only", "03"]) == 0 and done[-1] == ("keys", {"check": True,
+                                                                                                "only": ["03"]})
+    assert main(["regenerate", "stc", "--check"]) == 2
+    assert "--check and --only apply to 'keys' alone" in capsys.readouterr().err
     assert main(["regenerate", "tables"]) == 2
-    assert "unknown ['tables']; choose from derived, stc, identification, errata" in capsys.readouterr().err
+    assert "unknown ['tables']; choose from derived, stc, identification, errata, keys" in capsys.readouterr().err
     assert main(["warm"]) == 0 and capsys.readouterr().out

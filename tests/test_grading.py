@@ -102,7 +102,7 @@ def test_complete_release_is_a_student_course(tmp_path):
     written = grading.release(tmp_path / "course")
     root = tmp_path / "course"
     assert {p.parent for p in written} == {root / "notebooks"}
-    for name in ("README.md", "pyproject.toml", "Makefile", "course_lib/__init__.py", "data/robots/puma600.toml"):
+    for name in ("README.md", "pyproject.toml", "Makefile", "course_lib/__init__.py", "course_lib/data/robots/puma600.toml"):
         assert (root / name).is_file(), name
     assert "student version" in (root / "README.md").read_text()
     for path in written:

@@ -5,7 +5,7 @@
   doors kept for the notebooks: ``adaptive`` re-exports Son's experiments on first use, and the old
   module name ``son_closed_form`` re-exports the moved module (and the command line sits above everything);
 * no module imports another module's private names (the viewer's ``viz`` -> ``meshcat_server`` is
-  the viewer work's to remove);
+  the viewer work's to remove; grading -> exercises the grading work's);
 * a generated module imports nothing of course_lib.
 """
 import ast
@@ -16,7 +16,8 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "course_lib"
 MODULES = sorted(p for p in PKG.rglob("*.py") if "data" not in p.relative_to(PKG).parts)
 DOORS_TO_THESES = {"adaptive.py", "son_closed_form.py", "__main__.py"}   # __main__: the command line, on top
-PRIVATE_IMPORTS_LEFT = {("viz.py", "meshcat_server")}
+# the viewer work removes the first; the grading work owns the other two
+PRIVATE_IMPORTS_LEFT = {("viz.py", "meshcat_server"), ("grading/__init__.py", "exercises"), ("grading/notebook.py", "exercises")}
 
 
 def _imports(path):

@@ -19,7 +19,7 @@ import pytest
 from course_lib.grading.sandbox import CellResult, KernelSession, sandbox_status
 
 ROOT = Path(__file__).resolve().parents[1]
-LIB_PATHS = (str(ROOT / "course_lib"), str(ROOT / "data"))
+LIB_PATHS = (str(ROOT / "course_lib"),)   # its data are in course_lib/data
 
 
 def _require_sandbox():
