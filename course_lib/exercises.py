@@ -65,6 +65,9 @@ __all__ = [
     "make_key",
     "parse_exercise",
     "parse_header",
+    "resolve_name",
+    "forbidden_names",
+    "NotAllowedError",
     "strip_solution",
     "strip_answer",
 ]
@@ -637,7 +640,8 @@ class NotAllowedError(RuntimeError):
     """A library function that the current exercise asks you to write yourself."""
 
 
-def _resolve(dotted: str):
+def resolve_name(dotted: str):
+    """The (owner, attribute, object) of a name relative to course_lib, e.g. ``dynamics.gravity_vector``."""
     import importlib
 
     parts = ("course_lib." + dotted).split(".")
@@ -661,7 +665,7 @@ def _forbid(exercise_id: str, names) -> None:
     _allow()
     message = f"not allowed in this exercise ({exercise_id}): course_lib."
     for dotted in names:
-        owner, attr, original = _resolve(dotted)
+        owner, attr, original = resolve_name(dotted)
         if isinstance(original, type):
             init = original.__dict__.get("__init__")
             base_init = original.__init__

@@ -4,8 +4,7 @@
 * the textbook stack never imports the thesis reproductions (``course_lib.theses``), except the two
   doors kept for the notebooks: ``adaptive`` re-exports Son's experiments on first use, and the old
   module name ``son_closed_form`` re-exports the moved module (and the command line sits above everything);
-* no module imports another module's private names (the viewer's ``viz`` -> ``meshcat_server`` is
-  the viewer work's to remove; grading -> exercises the grading work's);
+* no module imports another module's private names;
 * a generated module imports nothing of course_lib.
 """
 import ast
@@ -16,8 +15,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "course_lib"
 MODULES = sorted(p for p in PKG.rglob("*.py") if "data" not in p.relative_to(PKG).parts)
 DOORS_TO_THESES = {"adaptive.py", "son_closed_form.py", "__main__.py"}   # __main__: the command line, on top
-# the viewer work removes the first; the grading work owns the other two
-PRIVATE_IMPORTS_LEFT = {("viz.py", "meshcat_server"), ("grading/__init__.py", "exercises"), ("grading/notebook.py", "exercises")}
+PRIVATE_IMPORTS_LEFT: set = set()
 
 
 def _imports(path):

@@ -427,7 +427,6 @@ class Grader:
     def grade_notebook(self, ref: Reference, student_dir: Path, student: str) -> NotebookResult:
         res = NotebookResult(name=ref.name)
         t0 = time.monotonic()
-        hints = {}
         sub_path = student_dir / ref.name
 
         def fail_all(reason):

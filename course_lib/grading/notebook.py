@@ -196,10 +196,10 @@ def read_reference(path) -> Reference:
                                         forbidden=forbidden_names(src) if role == "exercise" else ())
             if role == "exercise":
                 try:
-                    from ..exercises import _resolve
+                    from ..exercises import resolve_name
 
                     for name in exercises[ex_id].forbidden:
-                        _resolve(name)
+                        resolve_name(name)
                 except (ValueError, AttributeError) as exc:
                     raise NotebookError(f"{where}: {exc}") from None
         cells.append(RefCell(role=role, cell_type=ctype, source=src, exercise=ex_id))

@@ -56,7 +56,7 @@ from ..kinematics import as_batch, link_frames
 from ..meshcat_server import OPEN_VIEWERS, current_server, stop_server
 from .geometry import camera_view, gravity_up_rotation, scene_items
 from .snapshot import snapshot_png
-from .transport import Window, _meshcat
+from .transport import Window, meshcat_module
 
 __all__ = ["Viewer", "ViewerOutput", "export_html", "play", "viewer_mode", "page_prefix", "check_result",
            "HUB_ENV_VARS"]
@@ -127,7 +127,7 @@ def _pose(R=None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
 
 
 def _geometry(item):
-    g = _meshcat().geometry
+    g = meshcat_module().geometry
     if item.kind == "cylinder":
         geom = g.Cylinder(float(item.size[0]), float(item.size[1]))
     elif item.kind == "sphere":
@@ -172,7 +172,7 @@ class Viewer:
 
     def __init__(self, robot, live: bool | None = None, name: str = "robot", frames: bool = True,
                  com: bool = True, payload=None, q=None):
-        mc = _meshcat()
+        mc = meshcat_module()
         self.robot = robot
         self.name = _slug(name)
         self.scene_id = f"{self.name}-{uuid.uuid4().hex[:12]}"
@@ -287,7 +287,7 @@ class Viewer:
         """
         from .playback import Playback, resample
 
-        mc = _meshcat()
+        mc = meshcat_module()
         t, q = check_result(result, self.robot.n)
         tf, qf = resample(t, q, fps, max_frames)
         frames = len(tf)

@@ -180,19 +180,6 @@ def _check_payload(robot, payload):
     return mass, p
 
 
-def _geometry(item):
-    g = _meshcat().geometry
-    if item.kind == "cylinder":
-        geom = g.Cylinder(float(item.size[0]), float(item.size[1]))
-    elif item.kind == "sphere":
-        geom = g.Sphere(float(item.size[0]))
-    else:
-        geom = g.Box([float(s) for s in item.size])
-    return geom, g.MeshLambertMaterial(color=item.color)
-
-
-
-
 def world_points(robot, frames_T: np.ndarray, items=None) -> np.ndarray:
     """World coordinates (gravity down -z) of every item's centre and both ends of every cylinder, shape (M, 3).
 

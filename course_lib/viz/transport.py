@@ -5,7 +5,7 @@ Every :class:`Window` owns one scene (``scene_id``) on the kernel's meshcat serv
 independent.  It also keeps its own copy of every command, which gives the
 standalone HTML page (:meth:`Window.get_scene`: meshcat's JavaScript inlined
 from the installed package, no network needed) whether or not a server runs.
-meshcat is imported lazily (:func:`_meshcat`), so importing this module is cheap.
+meshcat is imported lazily (:func:`meshcat_module`), so importing this module is cheap.
 """
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from ..meshcat_server import ViewerError, connection, running_connection, note
 __all__ = ["Window"]
 
 
-def _meshcat():
+def meshcat_module():
+    """The meshcat package, imported on first use (its import warns about a deprecated zmq module)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # zmq.eventloop.ioloop is deprecated
         import meshcat
@@ -37,7 +38,7 @@ _JS_CACHE: dict[str, str] = {}
 def _viewer_js() -> str:
     """meshcat's bundled viewer JavaScript (main.min.js of the installed package)."""
     if "main" not in _JS_CACHE:
-        mc = _meshcat()
+        mc = meshcat_module()
         path = Path(mc.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
         _JS_CACHE["main"] = path.read_text(encoding="utf-8")
     return _JS_CACHE["main"]
@@ -71,7 +72,7 @@ class Window:
     longer than the timeout."""
 
     def __init__(self, live: bool, scene_id: str):
-        mc = _meshcat()
+        mc = meshcat_module()
         self.scene_id = scene_id
         self._tree_mod = mc.servers.tree
         self.tree = mc.servers.tree.SceneTree()
