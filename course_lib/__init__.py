@@ -1,6 +1,6 @@
 """course_lib: the library behind the robot-dynamics course.
 
-Robots are data (:mod:`course_lib.robot`, files in ``data/robots``); kinematics
+Robots are data (:mod:`course_lib.robot`, files in ``course_lib/data/robots``); kinematics
 (:mod:`course_lib.kinematics`) and numeric dynamics (:mod:`course_lib.dynamics`)
 take one state or a batch.  SI units and radians everywhere; notation in
 ``docs/notation.md``.
@@ -10,27 +10,35 @@ Public API (one module per textbook concept)
 robot           load_robot, Robot, Link, RobotDataError: robots as data, strictly checked
 kinematics      dh_matrix, link_transforms, link_frames, forward_kinematics, geometric_jacobian,
                 rpy_angles, rpy_matrix (Son's Euler angles)
-dynamics        inverse_dynamics, mass_matrix, coriolis_matrix, coriolis_vector, gravity_vector,
-                forward_dynamics, kinetic_energy, potential_energy (numpy reference and numba fast path)
+model           compile(robot, backend="numpy"|"numba"|"generated"): the model object, whose methods
+                inverse_dynamics, mass_matrix, coriolis_matrix, coriolis_vector, gravity_vector,
+                forward_dynamics, kinetic_energy, potential_energy take one state or a batch
+dynamics        the same functions with the robot first (the notebooks' functional API);
+                reference: the readable numpy algorithms every backend is tested against
 lagrange, newton_euler, codegen
                 symbolic Lagrange-Euler (Son ch. 3) and Newton-Euler (Hoifodt ch. 3) derivations,
                 generated closed forms (``python -m course_lib derive``)
-son_closed_form Son's printed Appendix 7 closed form, read from the thesis text, and its errata
+theses          reproductions of the theses: son_closed_form (Son's printed Appendix 7 closed form and
+                its errata, read from the thesis text), son_stc (Son's self-tuning-controller tests)
 simulate, integrators, chaos
-                simulate(robot, q0, qd0, t_final, torque), the integrators, Lyapunov exponents
+                simulate(model_or_robot, q0, qd0, t_final, torque) (scipy's status codes), the
+                integrators, Lyapunov exponents; sources (torque sources, the controller protocol),
+                plant (the integrators' view of a model), batch (simulate_batch: many starts at once)
 trajectories    Constant, SinusoidalVelocity, Quintic references
 controllers     PDGravityCompensation, ComputedTorque
-adaptive        recursive least squares, SelfTuningController (Son ch. 4-5)
+estimation      recursive least squares, shared by adaptive control and identification
+adaptive        SelfTuningController (Son ch. 4-5)
 identification  regressor, base parameters, exciting trajectories, least squares
 viz, widgets, plotting
                 the meshcat viewer, joint sliders, matplotlib figures
 exercises, grading
                 exercise checks; ``python -m course_lib release|grade``
 """
-from . import dynamics, kinematics
+from . import dynamics, kinematics, resources
+from .model import Model, compile
 from .robot import Link, Robot, RobotDataError, load_robot, robot_files
 
 __version__ = "0.1.0"
 
 __all__ = ["Link", "Robot", "RobotDataError", "load_robot", "robot_files", "kinematics", "dynamics",
-           "__version__"]
+           "compile", "Model", "resources", "__version__"]

@@ -1,7 +1,13 @@
 """Simulating an arm: integrate ``M(q) qdd + C(q, qd) qd + g(q) = tau`` in time.
 
+This module is the driver: it cuts the run into segments at plant changes and controller samples
+and integrates each (:func:`_fixed_segment`, :func:`_adaptive_segment`) with the checks that stop
+a runaway.  The torque sources and the controller protocol are :mod:`course_lib.sources`, the
+plant interface and shared input checks :mod:`course_lib.plant`, many starts at once
+:mod:`course_lib.batch`.
+
 :func:`simulate` runs one initial state and returns a frozen
-:class:`SimulationResult` (time on axis 0, like scipy's ``OdeResult``);
+:class:`SimulationResult` (time on axis 0, unlike scipy's ``OdeResult``: see there);
 :func:`simulate_batch` runs many initial states at once with fixed-step RK4
 on the batched dynamics and keeps final states and a divergence measure.
 
@@ -54,28 +60,35 @@ fraction of a second; a controller that declares itself stiff gets
 Failures
 --------
 Wrong input raises :class:`ValueError` naming the argument before anything is
-integrated.  A run that blows up (a non-finite state, a solver failure, the
-energy leaving ``energy_bound``) stops there: the result keeps the part
-computed so far, with ``success=False``, the stop time in ``t_events["stop"]``
-and a message saying when and why.
+integrated (also a fixed-step run longer than ``max_steps``).  A run that blows up
+(a non-finite state, a solver failure, the energy leaving ``energy_bound``, a joint
+faster than ``runaway_speed``, the step budget used up, the step size collapsing)
+stops there: the result keeps the part computed so far, with ``status = -1``,
+``success=False``, the stop time in ``t_events["stop"]`` and a message saying when
+and why.  An exception inside a torque function or controller comes out as
+:class:`TorqueFunctionError` with the time and the state.  Status codes follow
+``scipy.integrate.solve_ivp``: -1 failure, 0 ``t_final`` reached, 1 ended by
+``stop_when``; ``success = status >= 0``.  Nothing depends on the wall clock unless
+``wall_time_limit`` is given; a long run shows its progress and the time left.
 """
 from __future__ import annotations
 
 import math
-import sys
 import time as _time
 from dataclasses import dataclass, field
-from typing import Any, Optional, Protocol, runtime_checkable
+from typing import Optional
 
 import numpy as np
 import scipy.integrate as _si
 
-from . import dynamics as _dyn
-from .integrators import (FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, midpoint_step,
-                          rk4_step)
+from .integrators import FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, midpoint_step
+from .model import Model
+from .plant import PROGRESS_AFTER, Plant, Progress, check_positive, check_vector
+from .sources import Controller, TorqueFunctionError, TorqueShapeError, TorqueSource
 
 __all__ = ["Controller", "SimulationResult", "BatchResult", "simulate", "simulate_batch", "METHODS",
-           "ADAPTIVE_METHODS", "FIXED_STEP_METHODS", "DEFAULT_TOLERANCES", "ENERGY_DRIFT_BOUNDS"]
+           "ADAPTIVE_METHODS", "FIXED_STEP_METHODS", "DEFAULT_TOLERANCES", "ENERGY_DRIFT_BOUNDS",
+           "TorqueFunctionError", "TorqueShapeError", "MAX_STEPS", "RUNAWAY_SPEED", "PROGRESS_AFTER"]
 
 ADAPTIVE_METHODS = ("RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA")
 METHODS = FIXED_STEP_METHODS + ADAPTIVE_METHODS
@@ -101,26 +114,24 @@ ENERGY_DRIFT_BOUNDS = {
     "semi_implicit": (10.0, 0.1),   # 0.030
     "euler": (10.0, 0.1),           # 0.069
 }
+#: Default bound on the integrator's steps: beyond it a run stops (status -1) instead of running on.
+MAX_STEPS = 2_000_000
+#: Default runaway speed [rad/s]: a joint faster than this (about 10,000 rpm) stops the run.
+RUNAWAY_SPEED = 1.0e3
 _STIFF_DEFAULT = "Radau"
 _NONSTIFF_DEFAULT = "LSODA"
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What :func:`simulate` needs from a controller (module docstring, "Torque sources")."""
-
-    dt: Optional[float]
-
-    def initial_state(self) -> Any: ...
-
-    def output(self, t: float, q: np.ndarray, qd: np.ndarray, state: Any) -> np.ndarray: ...
-
-    def update(self, t: float, q: np.ndarray, qd: np.ndarray, state: Any) -> Any: ...
 
 
 @dataclass(frozen=True)
 class SimulationResult:
     """The outcome of :func:`simulate`; every array has time on axis 0.
+
+    How it differs from scipy's ``OdeResult`` (``solve_ivp``): there ``y`` has shape
+    ``(n_states, n_times)``, time on axis 1, and stacks positions and rates; here ``q`` and ``qd``
+    are separate arrays of shape ``(n_times, n)``, time on axis 0 (``res.q[k]`` is the posture at
+    ``res.t[k]``), with the torques and energies beside them.  ``status``, ``message`` and
+    ``success`` mean what they mean there; ``t_events`` is a dict of named arrays (a plant change,
+    the stop) instead of a list per event function, and there is no ``sol`` (dense output).
 
     Attributes
     ----------
@@ -133,10 +144,11 @@ class SimulationResult:
         ``K``, ``P`` (zero level at the base frame origin) and ``K + P`` [J] of
         the plant active at each time, from :mod:`course_lib.dynamics`.
     success : bool
-        True when the run reached ``t_final``.
+        ``status >= 0``: the run reached ``t_final`` or ``stop_when`` ended it.
     status : int
-        0 reached ``t_final``; 2 ended by ``stop_when``; 1 stopped by a check (non-finite state, energy
-        bound); -1 the integrator failed.
+        As scipy's ``solve_ivp``: 0 reached ``t_final``; 1 ended by ``stop_when`` (a terminal event);
+        -1 failed (the integrator failed, or a check stopped the run: non-finite state, energy bound,
+        runaway speed, step budget, collapsed step size); the message says when and why.
     message : str
     nfev : int
         Evaluations of the forward dynamics (midpoint: fixed-point iterations).
@@ -144,7 +156,7 @@ class SimulationResult:
         The integrator used.
     t_events : dict
         ``"plant_change"``: times at which the plant was switched;
-        ``"stop"``: the time a failed run stopped (empty on success).
+        ``"stop"``: the time a run stopped early (failure or ``stop_when``; empty otherwise).
     plants : tuple of (float, Robot)
         ``(t_start, robot)`` of each plant used, in order.
     controller_states : list
@@ -193,161 +205,8 @@ class SimulationResult:
 
 
 # ----------------------------------------------------------------------------------------------
-# Plants and torque sources
-# ----------------------------------------------------------------------------------------------
-
-class _Plant:
-    """Dynamics of one robot, from ``course_lib.dynamics`` or a module without the robot argument."""
-
-    def __init__(self, robot, module=None):
-        self.robot = robot
-        self.module = module
-        self.last_error = None
-        if module is not None and not callable(getattr(module, "forward_dynamics", None)):
-            raise ValueError(f"dynamics must provide forward_dynamics(q, qd, tau); got {module!r}")
-
-    def forward_dynamics(self, q, qd, tau):
-        """``qdd`` [rad/s^2]; NaN where the dynamics are undefined (a non-finite input, M not positive definite).
-
-        NaN lets the run stop through the finite-state check with a partial
-        result, and lets an implicit solver reject a wild trial state.
-        """
-        try:
-            if self.module is not None:
-                return np.asarray(self.module.forward_dynamics(q, qd, tau), dtype=float)
-            return _dyn.forward_dynamics(self.robot, q, qd, tau)
-        except np.linalg.LinAlgError as err:
-            self.last_error = str(err)
-            return np.full(np.shape(q), np.nan)
-
-    def mass_matrix(self, q):
-        return _dyn.mass_matrix(self.robot, q)
-
-    def canonical_force(self, q, v):
-        """``dK/dq - g(q) = Mdot(q, v) v - RNEA(q, v, 0)`` [N m], the force of the implicit midpoint rule.
-
-        From Lagrange's equation ``RNEA(q, v, 0) = Mdot v - dK/dq + g``.
-        ``Mdot v = d/ds [M(q + s v) v]`` at ``s = 0`` by the fourth-order central
-        difference ``[8 (f(e) - f(-e)) - (f(2e) - f(-2e))] / (12 e)`` with
-        ``f(s) = M(q + s v) v`` (the recursion with ``qd = 0``, ``qdd = v``, no
-        gravity) and ``e |v|_inf = 1e-3 rad``: relative error near 1e-12, five
-        batched recursions, no ``dM/dq`` tensor.  Always :mod:`course_lib.dynamics`.
-        """
-        qb = np.atleast_2d(np.asarray(q, dtype=float))
-        vb = np.atleast_2d(np.asarray(v, dtype=float))
-        S, n = qb.shape
-        vmax = np.max(np.abs(vb), axis=1, keepdims=True)
-        e = np.where(vmax > 0, 1e-3 / np.where(vmax > 0, vmax, 1.0), 0.0)
-        steps = np.array([1.0, -1.0, 2.0, -2.0])
-        qq = (qb[None] + steps[:, None, None] * e[None] * vb[None]).reshape(4 * S, n)
-        vv = np.broadcast_to(vb, (4, S, n)).reshape(4 * S, n)
-        f = _dyn.inverse_dynamics(self.robot, qq, np.zeros_like(qq), vv, np.zeros(3)).reshape(4, S, n)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            Mdot_v = np.where(e > 0, (8.0 * (f[0] - f[1]) - (f[2] - f[3])) / (12.0 * np.where(e > 0, e, 1.0)), 0.0)
-        h = _dyn.inverse_dynamics(self.robot, qb, vb, np.zeros_like(vb))
-        out = Mdot_v - h
-        return out[0] if np.ndim(q) == 1 else out
-
-    def energies(self, q, qd):
-        return _dyn.kinetic_energy(self.robot, q, qd), _dyn.potential_energy(self.robot, q)
-
-
-class _TorqueShapeError(ValueError):
-    """A torque function or controller returned the wrong shape (bad input, never a blow-up)."""
-
-
-class _Source:
-    """A torque source normalised to the controller protocol, with shape checks."""
-
-    def __init__(self, torque, n):
-        self.n = n
-        self.dt = None
-        self.stiff = False
-        self.controller = None
-        if torque is None:
-            self.kind = "zero"
-            self._const = np.zeros(n)
-        elif hasattr(torque, "output") and callable(torque.output):
-            self.kind = "controller"
-            self.controller = torque
-            dt = getattr(torque, "dt", None)
-            self.dt = None if dt is None else _positive(dt, "controller dt (None: continuous time)")
-            self.stiff = bool(getattr(torque, "stiff", False))
-        elif callable(torque):
-            self.kind = "function"
-            self._f = torque
-        else:
-            c = np.asarray(torque, dtype=float)
-            if c.shape != (n,) or not np.all(np.isfinite(c)):
-                raise ValueError(f"torque must be None, a finite array of shape ({n},), a function "
-                                 f"f(t, q, qd) or a controller; got an array of shape {c.shape}: {torque!r}")
-            self.kind = "constant"
-            self._const = c
-
-    def _check(self, tau, t):
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (self.n,):
-            what = "controller output" if self.kind == "controller" else "torque function"
-            raise _TorqueShapeError(f"torque: the {what} returned shape {tau.shape} at t = {t:g} s; expected ({self.n},)")
-        return tau
-
-    def continuous(self, t, q, qd, state=None):
-        if self.kind in ("zero", "constant"):
-            return self._const
-        if self.kind == "function":
-            return self._check(self._f(t, q, qd), t)
-        return self._check(self.controller.output(t, q, qd, state), t)
-
-
-class _Progress:
-    """A plain text progress bar on stderr (works in a terminal and in a notebook)."""
-
-    def __init__(self, enabled, total, label="simulate"):
-        self.enabled = bool(enabled)
-        self.total = float(total)
-        self.label = label
-        self.last = -1
-        if self.enabled:
-            self.update(0.0)
-
-    def update(self, done):
-        if not self.enabled:
-            return
-        pct = int(100 * min(max(done / self.total, 0.0), 1.0))
-        if pct != self.last:
-            self.last = pct
-            bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
-            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}%")
-            sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
-# ----------------------------------------------------------------------------------------------
 # Input checks
 # ----------------------------------------------------------------------------------------------
-
-def _vector(x, n, name):
-    a = np.asarray(x, dtype=float)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},) for this {n}-joint robot; got shape {a.shape}: {x!r}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite; got {x!r}")
-    return a.copy()
-
-
-def _positive(x, name):
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number [s]; got {x!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive number [s]; got {x!r}")
-    return v
-
 
 def _method(method, stiff):
     if method is None:
@@ -371,10 +230,11 @@ def _plant_changes(plant_changes, robot, t_final, default_module):
         if not (math.isfinite(ts) and last < ts < t_final):
             raise ValueError(f"plant_changes: t_switch must increase strictly inside (0, t_final = {t_final:g}) s; "
                              f"got {item[0]!r}")
-        if getattr(new, "n", None) != robot.n:
-            raise ValueError(f"plant_changes: the new robot at t = {ts:g} s must have {robot.n} joints; got {new!r}")
+        if not isinstance(new, Model) and not hasattr(new, "memo") or getattr(new, "n", None) != robot.n:
+            raise ValueError(f"plant_changes: the new plant at t = {ts:g} s must be a robot or a model with "
+                             f"{robot.n} joints; got {new!r}")
         module = item[2] if len(item) == 3 else None
-        out.append((ts, _Plant(new, module)))
+        out.append((ts, Plant(new, module)))
         last = ts
     return out
 
@@ -418,32 +278,85 @@ def _energy_check(bound, E0, plant, q, qd, t):
     E = K + P
     lo, hi = bound(E0)
     if not (lo <= E <= hi):
-        raise _Stop(t, 1, f"energy left energy_bound at t = {t:.6g} s: E = {E:.9g} J outside "
+        raise _Stop(t, -1, f"energy left energy_bound at t = {t:.6g} s: E = {E:.9g} J outside "
                           f"[{lo:.9g}, {hi:.9g}] J (E0 = {E0:.9g} J)")
 
 
-def _stop_check(stop_when, t, q, qd, rec, recorded):
-    if stop_when is not None and stop_when(t, q, qd):
-        if not recorded:
-            rec.add(t, q, qd)
-        raise _Stop(t, 2, f"stop_when returned True at t = {t:.6g} s")
+#: Bisection steps that locate the time at which ``stop_when`` turns True inside a step (2^-50 of it).
+LOCATE_ITERATIONS = 50
 
 
-def _finite_check(t, q, qd, plant=None):
+def _stop_check(stop_when, t0, t, q, qd, rec, state_at):
+    """Stop at the first time in ``(t0, t]`` where ``stop_when`` holds, located by bisection.
+
+    ``stop_when`` was False at ``t0`` (else the run had stopped there); ``state_at(s)`` gives the state
+    at any ``s`` in ``[t0, t]`` (the dense output of an adaptive step, or a partial fixed step).  The
+    located state replaces the step's end in the result.
+    """
+    if stop_when is None or not stop_when(t, q, qd):
+        return
+    lo, hi, qh, qdh = t0, t, q, qd
+    for _ in range(LOCATE_ITERATIONS):
+        if hi - lo <= 4.0 * np.finfo(float).eps * max(abs(hi), 1.0):
+            break
+        mid = 0.5 * (lo + hi)
+        qm, qdm = state_at(mid)
+        if stop_when(mid, qm, qdm):
+            hi, qh, qdh = mid, qm, qdm
+        else:
+            lo = mid
+    while rec.t and rec.t[-1] > hi:            # the step's end, or output times after the located stop
+        rec.t.pop(), rec.q.pop(), rec.qd.pop()
+    if not rec.t or rec.t[-1] < hi:
+        rec.add(hi, qh, qdh)
+    raise _Stop(hi, 1, f"stop_when returned True at t = {hi:.9g} s (located inside the step ending at {t:.6g} s)")
+
+
+def _finite_check(t, q, qd, plant=None, speed=None):
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
         why = f" ({plant.last_error})" if plant is not None and plant.last_error else ""
-        raise _Stop(t, 1, f"the state became non-finite (nan or inf) at t = {t:.6g} s{why}")
+        raise _Stop(t, -1, f"the state became non-finite (nan or inf) at t = {t:.6g} s{why}")
+    if speed is not None:
+        k = int(np.argmax(np.abs(qd)))
+        if abs(qd[k]) > speed:
+            raise _Stop(t, -1, f"runaway: joint {k + 1} reached {qd[k]:.4g} rad/s at t = {t:.6g} s, beyond "
+                               f"runaway_speed = {speed:g} rad/s (a torque far too large for the arm?)")
+
+
+class _Budget:
+    """The step budget and the optional wall-clock limit of one run, and the runaway speed."""
+
+    def __init__(self, max_steps, wall_time_limit, runaway_speed, t_final):
+        self.max_steps = max_steps
+        self.steps = 0
+        self.wall_limit = wall_time_limit
+        self.wall0 = _time.perf_counter()
+        self.speed = runaway_speed
+        self.min_step = 1e-12 * max(t_final, 1.0)
+        self.t_final = t_final
+
+    def step(self, t, more=True):
+        """Count one step that ended at t (recorded); stop when the budget is used up and more are needed."""
+        self.steps += 1
+        if self.steps >= self.max_steps and more:
+            raise _Stop(t, -1, f"the step budget max_steps = {self.max_steps} was used up at t = {t:.6g} s "
+                               "(raise max_steps for a longer run)")
+        if self.wall_limit is not None and self.steps % 64 == 0 \
+                and _time.perf_counter() - self.wall0 > self.wall_limit:
+            raise _Stop(t, -1, f"wall_time_limit = {self.wall_limit:g} s reached at t = {t:.6g} s")
 
 
 def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, atol=None, dt=None,
-             t_eval=None, dynamics=None, plant_changes=(), energy_bound=None, progress=False,
-             midpoint_tol=1e-13, stop_when=None) -> SimulationResult:
+             t_eval=None, dynamics=None, plant_changes=(), energy_bound=None, progress=None,
+             midpoint_tol=1e-13, stop_when=None, max_steps=MAX_STEPS, runaway_speed=RUNAWAY_SPEED,
+             wall_time_limit=None) -> SimulationResult:
     """Integrate the arm from ``(q0, qd0)`` for ``t_final`` seconds.
 
     Parameters
     ----------
-    robot : Robot
-        The plant at ``t = 0``.
+    robot : Robot or Model
+        The plant at ``t = 0``: a model (:func:`course_lib.compile`), or a robot for its model on
+        the default backend.
     q0, qd0 : array_like (n,)
         Initial joint angles [rad] and rates [rad/s].
     t_final : float
@@ -463,29 +376,36 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     t_eval : array_like, optional
         Output times in ``[0, t_final]``, increasing; fixed-step methods also
         end a step at each of them.  Not together with ``dt`` for adaptive methods.
-    dynamics : object, optional
-        Provides ``forward_dynamics(q, qd, tau)`` (and optionally
-        ``mass_matrix(q)``, ``gravity_vector(q)``) without the robot argument,
-        e.g. a generated module; default :mod:`course_lib.dynamics` with
-        ``robot``.  Energies always come from :mod:`course_lib.dynamics`, and
-        so do ``M`` and the canonical force of ``method="midpoint"`` (its
-        explicit predictor uses ``dynamics``).
-    plant_changes : sequence of (t_switch, new_robot[, dynamics])
+    dynamics : Model or object, optional
+        Instead of passing a model as ``robot``: a model, a generated module (checked to be this
+        robot's), or any object with ``forward_dynamics(q, qd, tau)`` without the robot argument
+        (an outside library, say), used for the forward dynamics only; energies, ``M`` and the
+        canonical force of ``method="midpoint"`` then come from the robot's model.
+    plant_changes : sequence of (t_switch, new_robot_or_model[, dynamics])
         At ``t_switch`` the integration restarts from the current state with
-        the new plant (e.g. ``robot.with_payload(1.0)`` at 6 s, Son 1993 Test 2);
-        an entry without its own dynamics uses :mod:`course_lib.dynamics`.
+        the new plant (e.g. ``robot.with_payload(1.0)`` at 6 s, Son 1993 Test 2).
     energy_bound : float or (float, float), optional
         Stop when the energy leaves ``[E0 - b, E0 + b]`` (a float ``b`` [J]) or
         ``[lo, hi]`` [J]; checked after every step.
-    progress : bool
-        Show a text progress bar.
+    progress : bool or None
+        Show a text progress bar with the time left: True always, False never, None (default)
+        once the run has taken ``PROGRESS_AFTER`` seconds.
     midpoint_tol : float
         Tolerance of the implicit-midpoint fixed-point iteration.
     stop_when : callable, optional
         ``stop_when(t, q, qd) -> bool``, checked after every step; when it
-        returns True the run ends there with ``status = 2`` and
+        returns True the run ends there with ``status = 1`` and
         ``success = True`` (e.g. stop once the arm has fallen, to skip the
         expensive whirling that follows).
+    max_steps : int
+        Step budget (default ``MAX_STEPS``): a fixed-step run that needs more is refused before it
+        starts, an adaptive run that uses them up stops there (status -1, the time in the message).
+    runaway_speed : float or None
+        Stop (status -1) when a joint turns faster than this [rad/s] (default ``RUNAWAY_SPEED``,
+        about 10,000 rpm); None: no bound.
+    wall_time_limit : float or None
+        Stop (status -1) after this many seconds of computing.  Off by default: a result must not
+        depend on the machine's speed.
 
     Returns
     -------
@@ -494,7 +414,11 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     Raises
     ------
     ValueError
-        Bad input (names the argument and value), before integrating.
+        Bad input (names the argument and value), before integrating; a torque function or
+        controller output that is not ``n`` numbers (names which and when).
+    TorqueFunctionError
+        A torque function or controller raised; the message gives the time and the state, the
+        original exception is chained.
 
     Examples
     --------
@@ -506,16 +430,18 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     >>> bool(abs(res.energy[-1] - res.energy[0]) < 1e-8)
     True
     """
+    plant0 = Plant(robot, dynamics)
+    robot = plant0.robot
     n = robot.n
-    q0 = _vector(q0, n, "q0")
-    qd0 = _vector(qd0, n, "qd0")
-    t_final = _positive(t_final, "t_final")
-    src = _Source(torque, n)
+    q0 = check_vector(q0, n, "q0")
+    qd0 = check_vector(qd0, n, "qd0")
+    t_final = check_positive(t_final, "t_final")
+    src = TorqueSource(torque, n)
     method = _method(method, src.stiff)
     rtol, atol = _tolerances(method, rtol, atol)
     fixed = method in FIXED_STEP_METHODS
     if dt is not None:
-        dt = _positive(dt, "dt")
+        dt = check_positive(dt, "dt")
     if t_eval is not None:
         if not fixed and dt is not None:
             raise ValueError(f"give either dt (output spacing) or t_eval for method {method!r}, not both")
@@ -528,6 +454,16 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
         t_eval = np.minimum(t_eval, t_final)
     if fixed and dt is None:
         dt = src.dt if src.dt is not None else DEFAULT_DT
+    max_steps = int(max_steps)
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
+    if runaway_speed is not None:
+        runaway_speed = check_positive(runaway_speed, "runaway_speed")
+    if wall_time_limit is not None:
+        wall_time_limit = check_positive(wall_time_limit, "wall_time_limit")
+    if fixed and t_final / dt > max_steps:
+        raise ValueError(f"t_final = {t_final:g} s at dt = {dt:g} s takes {t_final / dt:.3g} steps, more than "
+                         f"max_steps = {max_steps}; raise max_steps (or dt) for such a run")
     if fixed and src.dt is not None:
         ratio = src.dt / dt
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1) or round(ratio) < 1:
@@ -544,7 +480,6 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
         if not lo < hi:
             raise ValueError(f"energy_bound must be a positive float [J] or a pair (lo, hi); got {energy_bound!r}")
         bound = lambda E0: (lo, hi)  # noqa: E731
-    plant0 = _Plant(robot, dynamics)
     changes = _plant_changes(plant_changes, robot, t_final, dynamics)
 
     # breakpoints: plant switches, sample instants (and t_eval for fixed-step methods)
@@ -574,11 +509,13 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     counter = [0]      # forward-dynamics evaluations, kept when a run stops early
     status, message, t_stop = 0, "reached t_final", None
     switch_times, plants = [], [(0.0, robot)]
+    models = [plant0.model]
     plant = plant0
     q, qd = q0.copy(), qd0.copy()
     held = None
     sample_k = 0
-    bar = _Progress(progress, t_final)
+    bar = Progress(progress, t_final)
+    budget = _Budget(max_steps, wall_time_limit, runaway_speed, t_final)
     wall0 = _time.perf_counter()
 
     try:
@@ -588,12 +525,14 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
                 ts, plant = changes.pop(0)
                 switch_times.append(ts)
                 plants.append((ts, plant.robot))
+                models.append(plant.model)
             # sample at a?
             if sample_k < n_samples and abs(sample_times[sample_k] - a) <= 1e-12 * max(t_final, 1.0):
-                held = src._check(src.controller.output(a, q, qd, state), a)
+                held = src.call(src.controller.output, a, q, qd, state)
                 tau_samples.append(held)
                 _finite_check(a, held, held)
-                state = src.controller.update(a, q, qd, state) if hasattr(src.controller, "update") else state
+                if hasattr(src.controller, "update"):
+                    state = src.call_update(a, q, qd, state)
                 controller_states.append(state)
                 sample_k += 1
             if held is not None:
@@ -604,13 +543,13 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
                 tau_fn = src.continuous
             if fixed:
                 q, qd = _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec,
-                                       t_eval is None, bound, E0, bar, midpoint_tol, counter, stop_when)
+                                       t_eval is None, bound, E0, bar, midpoint_tol, counter, stop_when, budget)
                 if t_eval is not None and eval_pos < len(t_eval) and abs(t_eval[eval_pos] - b) <= 1e-9 * max(dt, 1e-300) + 1e-12 * t_final:
                     rec.add(t_eval[eval_pos], q, qd)
                     eval_pos += 1
             else:
                 q, qd, eval_pos = _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec,
-                                                    t_eval, eval_pos, bound, E0, bar, counter, stop_when)
+                                                    t_eval, eval_pos, bound, E0, bar, counter, stop_when, budget)
     except _Stop as stop:
         status, message, t_stop = stop.status, stop.message, stop.t
     finally:
@@ -636,28 +575,27 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
         TAU = np.array([src.continuous(t_out[i], Q[i], QD[i], None) for i in range(len(t_out))]).reshape(-1, n)
     K = np.empty(len(t_out))
     P = np.empty(len(t_out))
-    for j, (_, rob) in enumerate(plants):
+    for j, model in enumerate(models):
         rows = idx == j
         if np.any(rows):
-            K[rows] = _dyn.kinetic_energy(rob, Q[rows], QD[rows])
-            P[rows] = _dyn.potential_energy(rob, Q[rows])
+            K[rows] = model.kinetic_energy(Q[rows], QD[rows])
+            P[rows] = model.potential_energy(Q[rows])
     events = {"plant_change": np.array(switch_times), "stop": np.array([] if t_stop is None else [t_stop])}
-    if status == 2:
-        events["stop"] = np.array([t_stop])
-    return SimulationResult(t=t_out, q=Q, qd=QD, tau=TAU, kinetic=K, potential=P, success=status in (0, 2),
+    return SimulationResult(t=t_out, q=Q, qd=QD, tau=TAU, kinetic=K, potential=P, success=status >= 0,
                             status=status, message=message, nfev=int(counter[0]), method=method, t_events=events,
                             plants=tuple(plants), controller_states=controller_states,
                             t_samples=sample_times[:len(tau_samples)], tau_samples=tau_samples_arr,
                             rtol=rtol, atol=atol, dt=dt, wall_time=wall)
 
 
-def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bound, E0, bar, midpoint_tol, counter, stop_when=None):
+def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bound, E0, bar, midpoint_tol, counter,
+                   stop_when, budget):
     L = b - a
     ratio = L / dt
     nsteps = max(1, int(round(ratio)) if abs(ratio - round(ratio)) < 1e-6 else math.ceil(ratio))
     h = L / nsteps
     if method == "midpoint":
-        def step(t, q_, qd_):
+        def step(t, q_, qd_, h=h):
             return midpoint_step(plant, tau_fn, t, q_, qd_, h, tol=midpoint_tol)
     else:
         stepper = STEPPERS[method]
@@ -665,7 +603,7 @@ def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bo
         def accel(t, q_, qd_):
             return plant.forward_dynamics(q_, qd_, tau_fn(t, q_, qd_))
 
-        def step(t, q_, qd_):
+        def step(t, q_, qd_, h=h):
             return stepper(accel, t, q_, qd_, h)
     for k in range(nsteps):
         t = a + k * h
@@ -676,17 +614,24 @@ def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bo
         except (MidpointDidNotConverge, np.linalg.LinAlgError) as err:
             raise _Stop(t, -1, f"integrator failed at t = {t:.6g} s: {err}") from None
         counter[0] += nf
-        _finite_check(t1, q1, qd1, plant)
+        _finite_check(t1, q1, qd1, plant, budget.speed)
         _energy_check(bound, E0, plant, q1, qd1, t1)
+        q_prev, qd_prev = q, qd
         q, qd = q1, qd1
         if record_steps:
             rec.add(t1, q, qd)
         bar.update(t1)
-        _stop_check(stop_when, t1, q, qd, rec, record_steps)
+        if stop_when is not None:
+            def partial(s_, t=t, q0=q_prev, qd0=qd_prev):     # the same method, a shorter step from t
+                with np.errstate(all="ignore"):
+                    return step(t, q0, qd0, s_ - t)[:2] if s_ > t else (q0, qd0)
+            _stop_check(stop_when, t, t1, q, qd, rec, partial)
+        budget.step(t1, more=t1 < budget.t_final)
     return q, qd
 
 
-def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eval, eval_pos, bound, E0, bar, counter, stop_when=None):
+def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eval, eval_pos, bound, E0, bar, counter,
+                      stop_when, budget):
     n = q.size
 
     def fun(t, y):
@@ -701,15 +646,18 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
         with np.errstate(all="ignore"):
             try:
                 msg = solver.step()
-            except _TorqueShapeError:
+            except (TorqueShapeError, TorqueFunctionError):
                 raise
             except (np.linalg.LinAlgError, ValueError) as err:   # e.g. a non-finite Jacobian in Radau/BDF
                 raise _Stop(t_old, -1, f"integrator {method} failed at t = {t_old:.6g} s: {err}") from None
         if solver.status == "failed":
             raise _Stop(solver.t, -1, f"integrator {method} failed at t = {solver.t:.6g} s: {msg}")
         y = solver.y
-        _finite_check(solver.t, y[:n], y[n:], plant)
+        _finite_check(solver.t, y[:n], y[n:], plant, budget.speed)
         _energy_check(bound, E0, plant, y[:n], y[n:], solver.t)
+        if solver.status == "running" and solver.step_size is not None and solver.step_size < budget.min_step:
+            raise _Stop(solver.t, -1, f"the step size of {method} collapsed to {solver.step_size:.3g} s at "
+                                      f"t = {solver.t:.6g} s (a runaway or a singularity of the dynamics)")
         if t_eval is None:
             rec.add(solver.t, y[:n], y[n:])
         else:
@@ -725,177 +673,17 @@ def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eva
                 rec.add(te, ye[:n], ye[n:])
                 eval_pos += 1
         bar.update(solver.t)
-        _stop_check(stop_when, solver.t, y[:n], y[n:], rec, t_eval is None)
+        if stop_when is not None:
+            dense_step = solver.dense_output()
+
+            def dense_state(s_, d=dense_step):
+                ys = d(s_)
+                return ys[:n], ys[n:]
+            _stop_check(stop_when, t_old, solver.t, y[:n], y[n:], rec, dense_state)
+        budget.step(solver.t, more=solver.t < budget.t_final)
     y = solver.y
     return y[:n].copy(), y[n:].copy(), eval_pos
 
 
-# ----------------------------------------------------------------------------------------------
-# Many initial conditions at once
-# ----------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class BatchResult:
-    """The outcome of :func:`simulate_batch` for ``N`` starts of an ``n``-joint arm.
-
-    Attributes
-    ----------
-    q0, qd0 : ndarray (N, n)
-        Initial states.
-    q, qd : ndarray (N, n)
-        Final states at ``t_final`` [rad, rad/s] (NaN where a start blew up).
-    divergence : ndarray (N,)
-        ``max_t max_j |q_j(t) - q_ref,j(t)|`` [rad] over the steps, the
-        reference trajectory run side by side with the same integrator.
-    t_diverge : ndarray (N,)
-        First step time [s] with ``max_j |q_j - q_ref,j| > threshold`` (NaN if never).
-    energy0, energy : ndarray (N,)
-        Total energy at the start and at the end [J].
-    t_saved, q_saved : ndarray (S,), (S, N, n)
-        Snapshots every ``save_every`` steps (empty when not asked for).
-    t_final, dt, threshold : float
-    nfev : int
-        Forward-dynamics evaluations per start (4 per RK4 step).
-    """
-
-    q0: np.ndarray
-    qd0: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    divergence: np.ndarray
-    t_diverge: np.ndarray
-    energy0: np.ndarray
-    energy: np.ndarray
-    t_saved: np.ndarray
-    q_saved: np.ndarray
-    t_final: float
-    dt: float
-    threshold: float
-    nfev: int
-
-
-def simulate_batch(robot, Q0, QD0, t_final, dt, torque=None, *, reference=None, threshold=0.5,
-                   save_every=None, chunk_size=2048, dynamics=None, progress=False) -> BatchResult:
-    """Integrate ``N`` initial states at once with fixed-step RK4 on the batched dynamics.
-
-    Parameters
-    ----------
-    robot : Robot
-    Q0, QD0 : array_like (N, n) or (n,)
-        Initial angles [rad] and rates [rad/s]; a single row broadcasts.
-    t_final, dt : float
-        Duration and step [s]; ``t_final / dt`` is rounded to a whole number of steps.
-    torque : None, array (n,), or callable ``f(t, Q, QD) -> (M, n)``
-        Applied torque [N m]; a function receives a chunk of ``M`` states (the
-        last row is the reference trajectory) and must treat rows independently.
-    reference : (q_ref0, qd_ref0), optional
-        Start of the reference trajectory for ``divergence``; default the first start.
-    threshold : float
-        Divergence threshold [rad] for ``t_diverge``.
-    save_every : int, optional
-        Keep ``q`` every this many steps (memory ``S N n`` floats).
-    chunk_size : int
-        Starts integrated together; bounds the memory of the batched dynamics.
-    dynamics : object, optional
-        As in :func:`simulate` (must accept batches).
-    progress : bool
-        Text progress bar.
-
-    Returns
-    -------
-    BatchResult
-
-    Notes
-    -----
-    Every row evolves independently, so the result equals :func:`simulate`
-    with ``method="rk4"`` and the same ``dt`` to round-off.
-    """
-    n = robot.n
-    Q0 = np.atleast_2d(np.asarray(Q0, dtype=float))
-    QD0 = np.atleast_2d(np.asarray(QD0, dtype=float))
-    for name, A in (("Q0", Q0), ("QD0", QD0)):
-        if A.ndim != 2 or A.shape[1] != n or not np.all(np.isfinite(A)):
-            raise ValueError(f"{name} must be finite with shape (N, {n}); got shape {A.shape}")
-    N = max(Q0.shape[0], QD0.shape[0])
-    if Q0.shape[0] not in (1, N) or QD0.shape[0] not in (1, N):
-        raise ValueError(f"Q0 has {Q0.shape[0]} rows and QD0 {QD0.shape[0]}; they must match or be 1")
-    Q0 = np.broadcast_to(Q0, (N, n)).copy()
-    QD0 = np.broadcast_to(QD0, (N, n)).copy()
-    t_final = _positive(t_final, "t_final")
-    dt = _positive(dt, "dt")
-    nsteps = max(1, int(round(t_final / dt)))
-    h = t_final / nsteps
-    chunk_size = int(chunk_size)
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1; got {chunk_size!r}")
-    if save_every is not None and int(save_every) < 1:
-        raise ValueError(f"save_every must be a positive integer; got {save_every!r}")
-    if reference is None:
-        ref_q0, ref_qd0 = Q0[0], QD0[0]
-    else:
-        ref_q0, ref_qd0 = _vector(reference[0], n, "reference q0"), _vector(reference[1], n, "reference qd0")
-    if torque is None:
-        tau_of = lambda t, Q, QD, rows: np.zeros_like(Q)  # noqa: E731
-    elif callable(torque):
-        def tau_of(t, Q, QD, rows):
-            tau = np.asarray(torque(t, Q, QD), dtype=float)
-            if tau.shape != Q.shape:
-                raise ValueError(f"torque: the function returned shape {tau.shape}; expected {Q.shape}")
-            return tau
-    else:
-        c = np.asarray(torque, dtype=float)
-        if c.shape == (n,):
-            tau_of = lambda t, Q, QD, rows: np.broadcast_to(c, Q.shape)  # noqa: E731
-        else:
-            raise ValueError(f"torque must be None, shape ({n},) or a function f(t, Q, QD); got shape {c.shape}")
-    plant = _Plant(robot, dynamics)
-
-    Qf = np.empty((N, n))
-    QDf = np.empty((N, n))
-    div = np.zeros(N)
-    tdiv = np.full(N, np.nan)
-    n_saved = (nsteps // int(save_every) + 1) if save_every else 0
-    q_saved = np.empty((n_saved, N, n)) if save_every else np.zeros((0, N, n))
-    t_saved = (np.arange(n_saved) * int(save_every) * h) if save_every else np.zeros(0)
-    nfev = 0
-    bar = _Progress(progress, nsteps * math.ceil(N / chunk_size), "simulate_batch")
-    done = 0
-    for start in range(0, N, chunk_size):
-        rows = slice(start, min(start + chunk_size, N))
-        # the reference rides along as the last row of every chunk
-        q = np.vstack([Q0[rows], ref_q0])
-        qd = np.vstack([QD0[rows], ref_qd0])
-        m = q.shape[0] - 1
-        def accel(t, Q, QD):
-            return plant.forward_dynamics(Q, QD, tau_of(t, Q, QD, None))
-
-        if save_every:
-            q_saved[0, rows] = q[:m]
-        with np.errstate(all="ignore"):
-            for k in range(nsteps):
-                q, qd, nf = rk4_step(accel, k * h, q, qd, h)
-                if start == 0:
-                    nfev += nf
-                d = np.max(np.abs(q[:m] - q[m]), axis=1)
-                d = np.where(np.isfinite(d), d, np.inf)
-                newly = np.isnan(tdiv[rows]) & (d > threshold)
-                if np.any(newly):
-                    sub = tdiv[rows]
-                    sub[newly] = (k + 1) * h
-                    tdiv[rows] = sub
-                div[rows] = np.maximum(div[rows], d)
-                if save_every and (k + 1) % int(save_every) == 0:
-                    q_saved[(k + 1) // int(save_every), rows] = q[:m]
-                done += 1
-                bar.update(done)
-        Qf[rows] = q[:m]
-        QDf[rows] = qd[:m]
-    bar.close()
-    E0 = _dyn.kinetic_energy(robot, Q0, QD0) + _dyn.potential_energy(robot, Q0)
-    finite = np.all(np.isfinite(Qf), axis=1) & np.all(np.isfinite(QDf), axis=1)
-    E = np.full(N, np.nan)
-    if np.any(finite):
-        E[finite] = _dyn.kinetic_energy(robot, Qf[finite], QDf[finite]) + _dyn.potential_energy(robot, Qf[finite])
-    return BatchResult(q0=Q0, qd0=QD0, q=Qf, qd=QDf, divergence=div, t_diverge=tdiv, energy0=E0, energy=E,
-                       t_saved=t_saved, q_saved=q_saved, t_final=t_final, dt=h, threshold=float(threshold),
-                       nfev=nfev)
+# Many initial states at once: course_lib.batch (kept importable from here).
+from .batch import BatchResult, simulate_batch  # noqa: E402

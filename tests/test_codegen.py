@@ -138,6 +138,22 @@ def test_cli_unwritable_output(tmp_path, capsys):
     assert "is a directory" in capsys.readouterr().err
 
 
+def test_cli_checks_the_output_before_deriving(tmp_path, capsys, monkeypatch):
+    """An unwritable -o PATH is reported before any derivation work (it took 27 s to learn it)."""
+    called = []
+    monkeypatch.setattr(codegen, "generate", lambda *a, **k: called.append(a))
+    for target in (tmp_path / "missing" / "m.py", tmp_path):
+        assert main(["derive", "puma600", "-o", str(target)]) == 2
+        assert capsys.readouterr().err.startswith("error: cannot write the module to")
+    if os.geteuid() != 0:          # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        assert main(["derive", "puma600", "-o", str(ro / "m.py")]) == 2
+        assert "Permission denied" in capsys.readouterr().err
+    assert called == []
+
+
 def test_no_half_written_module(tmp_path, monkeypatch):
     target = tmp_path / "m.py"
     target.write_text("# the previous module\n")
@@ -157,7 +173,7 @@ def test_unknown_method():
         codegen.generate(load_robot("planar_2r"), "hamilton")
 
 
-DERIVED = Path(__file__).resolve().parents[1] / "data" / "derived"
+DERIVED = codegen.derived_dir()
 
 
 def _summary():
@@ -187,5 +203,27 @@ def test_derived_data_regenerate(name, method):
     fresh = codegen.derive_summary(name, method, module)
     for key in ("operations", "expression_size", "subexpressions"):
         assert fresh[key] == entry[key], key
-    if sympy.__version__ == entry["sympy"]:
-        assert module.source == (DERIVED / codegen.derived_name(name, method)).read_text()
+    if sympy.__version__ != entry["sympy"]:
+        pytest.skip(f"sympy {sympy.__version__} is not the {entry['sympy']} that wrote data/derived: operation "
+                    "counts and sizes agree, the source text is not compared")
+    assert module.source == (DERIVED / codegen.derived_name(name, method)).read_text()
+
+
+def test_cli_regenerate_and_warm(capsys, monkeypatch):
+    import course_lib.__main__ as cli
+
+    done = []
+    for name in cli.REGENERATE:
+        monkeypatch.setitem(cli.REGENERATE, name, lambda name=name, **kw: done.append((name, kw)) or [])
+    assert main(["regenerate"]) == 0
+    assert [d[0] for d in done] == ["derived", "stc", "identification", "errata", "keys"]
+    assert done[-1][1] == {"check": False, "only": None}
+    assert main(["regenerate", "stc", "derived"]) == 0 and [d[0] for d in done[5:]] == ["stc", "derived"]
+    assert "regenerated stc:" in capsys.readouterr().out
+    assert main(["regenerate", "keys", "--check", "--only", "03"]) == 0 and done[-1] == ("keys", {"check": True,
+                                                                                                "only": ["03"]})
+    assert main(["regenerate", "stc", "--check"]) == 2
+    assert "--check and --only apply to 'keys' alone" in capsys.readouterr().err
+    assert main(["regenerate", "tables"]) == 2
+    assert "unknown ['tables']; choose from derived, stc, identification, errata, keys" in capsys.readouterr().err
+    assert main(["warm"]) == 0 and capsys.readouterr().out

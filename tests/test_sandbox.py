@@ -19,7 +19,7 @@ import pytest
 from course_lib.grading.sandbox import CellResult, KernelSession, sandbox_status
 
 ROOT = Path(__file__).resolve().parents[1]
-LIB_PATHS = (str(ROOT / "course_lib"), str(ROOT / "data"))
+LIB_PATHS = (str(ROOT / "course_lib"),)   # its data are in course_lib/data
 
 
 def _require_sandbox():
@@ -276,7 +276,7 @@ NUMBA_CELL = textwrap.dedent("""
     import numpy as np
     from course_lib import load_robot, dynamics as D, dynamics_fast as F
     r = load_robot("puma600")
-    q = np.linspace(-1, 1, 6)
+    q = np.linspace(-1, 1, 12).reshape(2, 6)    # a batch: the batch kernels (one state has its own)
     tau = D.inverse_dynamics(r, q, q, q, impl="numba")
     print(float(np.abs(D.forward_dynamics(r, q, q, tau, impl="numba") - q).max()) < 1e-9,
           F._rnea_kernel.stats.cache_hits.total() > 0, F._fd_kernel.stats.cache_misses.total())

@@ -13,7 +13,7 @@ This module makes that explanation measurable:
 * :func:`equilibrium_modes` linearises ``M(q) dq'' = -K dq`` at the pose (``K = dg/dq``) and returns the
   growth rates of its unstable modes;
 * :func:`release` runs the zero-torque simulation with any dynamics provider (the library, or a generated
-  module such as ``data/derived/irb140_lagrange.py``), optionally from a deliberate perturbation;
+  module such as ``course_lib/data/derived/irb140_lagrange.py``), optionally from a deliberate perturbation;
 * :func:`departure` finds when and on which joint the arm leaves the pose;
 * :func:`predicted_departure` is the linear theory's time for a perturbation to grow to a threshold;
 * :class:`MirroredQ3` is a model written in the Euler-Lagrange model's sense of ``q3``.

@@ -12,7 +12,7 @@
    trajectory, does not perform well on slowly varying reference signal", and the thesis asks "How to make the
    controller more robust about both slowly and fast varying desired trajectories" (lines 348, 342). No slow run is
    shown. :func:`slow_reading` is reading R* with a smaller ``Vmax`` on all three tests; :func:`slow_table` runs
-   them over seeds, and :func:`main` writes ``data/stc/slow_table.csv``.
+   them over seeds, and :func:`main` writes ``course_lib/data/stc/slow_table.csv``.
 
 Angles in rad, times in s.
 """
@@ -78,7 +78,7 @@ def slow_table(speeds=SLOW_SPEEDS, tests=(1, 2, 3), seeds=SLOW_SEEDS, *, robot=N
 
 
 def main(argv=None) -> Path:
-    """Regenerate ``data/stc/slow_table.csv`` (or ``--out PATH``); about two minutes on one core."""
+    """Regenerate ``course_lib/data/stc/slow_table.csv`` (or ``--out PATH``); about two minutes on one core."""
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--out", type=Path, default=SLOW_TABLE_PATH)
     parser.add_argument("--seeds", type=int, default=len(SLOW_SEEDS), help="noise seeds 0..N-1")

@@ -1,4 +1,4 @@
-"""Son (1993): the header's J4yy against Table 3.4's, and how fragile the STC results are (data/stc/j4yy_table.csv).
+"""Son (1993): the header's J4yy against Table 3.4's, and how fragile the STC results are (course_lib/data/stc/j4yy_table.csv).
 
 Son's header ``PUMA_SPEC_DEF.h`` computes link 4's pseudo-inertia ``J4yy = 0.5*m4*(21.1+31.6-21.1)``, i.e.
 ``1/2 m4 * 31.6 cm^2``, while eq 3.10 with his Table 3.4 row (31.6, 21.1, 31.6) gives ``1/2 m4 * 42.1 cm^2``; the
@@ -9,7 +9,7 @@ of bounded and good runs differ from the course's in one cell by five seeds in t
 :func:`puma_with_table_j4yy` is the course's PUMA with the table value; :func:`j4yy_table` runs the STC tests
 with both values over many seeds (:func:`course_lib.adaptive.seed_table` rows, the variant named in the
 ``reading`` column as ``"<reading> | J4yy table"``); :func:`compare` counts and tests them; :func:`main` writes
-``data/stc/j4yy_table.csv``.
+``course_lib/data/stc/j4yy_table.csv``.
 """
 from __future__ import annotations
 
@@ -106,7 +106,7 @@ def compare(rows, seeds=None):
 
 
 def main(argv=None) -> Path:
-    """Regenerate ``data/stc/j4yy_table.csv`` (or ``--out PATH``); several minutes on one core."""
+    """Regenerate ``course_lib/data/stc/j4yy_table.csv`` (or ``--out PATH``); several minutes on one core."""
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--out", type=Path, default=J4YY_TABLE_PATH)
     parser.add_argument("--seeds", type=int, default=len(J4YY_SEEDS), help="noise seeds 0..N-1")

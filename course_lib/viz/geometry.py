@@ -125,7 +125,9 @@ def scene_items(robot, frames: bool = True, com: bool = True, payload=None) -> l
     -------
     list of items with ``frame``, ``name``, ``kind``, ``size``, ``color``, ``pose``.
     """
-    P = robot.packed
+    from ..kinematics import packed
+
+    P = packed(robot)
     L = arm_scale(robot)
     r = 0.035 * L
     items: list[Item] = [Item(0, "base", "cylinder", (0.5 * r, 3.0 * r), COLORS["base"],
@@ -176,19 +178,6 @@ def _check_payload(robot, payload):
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f"payload point must be 3 finite numbers [m] in the last frame, got {point!r}")
     return mass, p
-
-
-def _geometry(item):
-    g = _meshcat().geometry
-    if item.kind == "cylinder":
-        geom = g.Cylinder(float(item.size[0]), float(item.size[1]))
-    elif item.kind == "sphere":
-        geom = g.Sphere(float(item.size[0]))
-    else:
-        geom = g.Box([float(s) for s in item.size])
-    return geom, g.MeshLambertMaterial(color=item.color)
-
-
 
 
 def world_points(robot, frames_T: np.ndarray, items=None) -> np.ndarray:
