@@ -1,12 +1,12 @@
 """Mutation check: each listed change to the library must make the test suite fail.
 
-    python tools/mutations.py            # each mutation against the test files that guard it
-    python tools/mutations.py --full     # each mutation against every fast test (slow: minutes each)
+    python tests/mutations.py            # each mutation against the test files that guard it
+    python tests/mutations.py --full     # each mutation against every fast test (slow: minutes each)
 
 For every mutation the script edits one line of the library (the text must occur exactly once), runs
 pytest, restores the file (also on Ctrl-C) and reports "killed" (the tests failed, as they must) or
 "SURVIVED".  Exit status 1 when any mutation survived.  Run it from the repository root with the
-course's environment (``.venv/bin/python tools/mutations.py``).
+course's environment (``.venv/bin/python tests/mutations.py``).
 """
 from __future__ import annotations
 
