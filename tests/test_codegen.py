@@ -216,7 +216,7 @@ def test_cli_regenerate_and_warm(capsys, monkeypatch):
     for name in cli.REGENERATE:
         monkeypatch.setitem(cli.REGENERATE, name, lambda name=name, **kw: done.append((name, kw)) or [])
     assert main(["regenerate"]) == 0
-    assert [d[0] for d in done] == ["derived", "stc", "identification", "errata", "keys"]
+    assert [d[0] for d in done] == ["derived", "stc", "identification", "errata", "j4yy", "slow", "keys"]
     assert done[-1][1] == {"check": False, "only": None}
     assert main(["regenerate", "stc", "derived"]) == 0 and [d[0] for d in done[5:]] == ["stc", "derived"]
     assert "regenerated stc:" in capsys.readouterr().out
