@@ -218,12 +218,12 @@ def test_cli_regenerate_and_warm(capsys, monkeypatch):
     assert main(["regenerate"]) == 0
     assert [d[0] for d in done] == ["derived", "stc", "identification", "errata", "j4yy", "slow", "keys"]
     assert done[-1][1] == {"check": False, "only": None}
-    assert main(["regenerate", "stc", "derived"]) == 0 and [d[0] for d in done[5:]] == ["stc", "derived"]
+    assert main(["regenerate", "stc", "derived"]) == 0 and [d[0] for d in done[7:]] == ["stc", "derived"]
     assert "regenerated stc:" in capsys.readouterr().out
     assert main(["regenerate", "keys", "--check", "--only", "03"]) == 0 and done[-1] == ("keys", {"check": True,
                                                                                                 "only": ["03"]})
     assert main(["regenerate", "stc", "--check"]) == 2
     assert "--check and --only apply to 'keys' alone" in capsys.readouterr().err
     assert main(["regenerate", "tables"]) == 2
-    assert "unknown ['tables']; choose from derived, stc, identification, errata, keys" in capsys.readouterr().err
+    assert "unknown ['tables']; choose from derived, stc, identification, errata, j4yy, slow, keys" in capsys.readouterr().err
     assert main(["warm"]) == 0 and capsys.readouterr().out
