@@ -71,7 +71,8 @@ def test_wheel_installs_with_its_data_and_runs_outside_the_repository(tmp_path):
                     "--wheel-dir", str(wheels), str(src)], check=True, capture_output=True, cwd=tmp_path)
     (wheel,) = wheels.glob("course_lib-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    for member in ("course_lib/data/robots/puma600.toml", "course_lib/data/derived/summary.json",
+    for member in ("course_lib/theses/son_stc.py", "course_lib/grading/__init__.py",
+                   "course_lib/data/robots/puma600.toml", "course_lib/data/derived/summary.json",
                    "course_lib/data/derived/irb140_newton_euler.py", "course_lib/data/stc/seed_table.csv",
                    "course_lib/data/identification/irb140_excitation.toml", "course_lib/data/son1993_errata.csv"):
         assert member in names, member
