@@ -29,7 +29,7 @@ CELL = ("import numpy as np\nfrom course_lib import load_robot, dynamics as D\n"
 def measure(workdir, repeats, **kw):
     starts, cells = [], []
     for _ in range(repeats):
-        with KernelSession(workdir, readonly_paths=[ROOT / "course_lib", ROOT / "data"], **kw) as k:
+        with KernelSession(workdir, readonly_paths=[ROOT / "course_lib"], **kw) as k:
             starts.append(k.startup_time)
             t = time.perf_counter()
             r = k.run(CELL, 120)

@@ -243,8 +243,9 @@ def explorers() -> None:
 
     from course_lib import identification as ident
 
-    exc = ident.FourierTrajectory.from_toml(Path(ident.__file__).resolve().parent.parent / "data" / "identification"
-                                            / "irb140_excitation.toml")
+    from course_lib.resources import data_path
+
+    exc = ident.FourierTrajectory.from_toml(data_path("identification", "irb140_excitation.toml"))
     base = ident.base_parameters(irb)
     lo, hi, vmax = ident.joint_bounds(irb)
     a_r, b_r = np.random.default_rng(11).uniform(-1, 1, (2, 6, 5)) * 0.5 * vmax[:, None] / 5
