@@ -36,7 +36,7 @@ NOTEBOOK = ROOT / "notebooks" / "01_dh_frames.ipynb"
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run", "--enable-unsafe-swiftshader"]
-RUN_ALL_TIMEOUT_MS = 240_000
+RUN_ALL_TIMEOUT_MS = int(__import__("os").environ.get("COURSE_TEST_RUN_ALL_MS", 240_000))
 pytestmark = pytest.mark.slow
 
 
@@ -173,10 +173,20 @@ def _open(page, lab: Lab, name: str, kernel: bool = True) -> None:
 def _run_all(page) -> None:
     page.locator(".lm-MenuBar-item", has_text=re.compile(r"^Run$")).first.click()
     page.locator(".lm-Menu-itemLabel", has_text=re.compile(r"^Run All Cells$")).first.click()
-    page.wait_for_function(
-        """() => { const p = [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')];
-                   return p.length > 0 && p.every(e => /\\[\\d+\\]/.test(e.textContent)); }""",
-        timeout=RUN_ALL_TIMEOUT_MS)
+    try:
+        page.wait_for_function(
+            """() => { const p = [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')]
+                                 .map(e => e.textContent.trim());
+                       // a collapsed (solution) cell shows an empty prompt; the others must all show [n],
+                       // and the notebook's last code cell (never collapsed) too
+                       return p.length > 0 && /^\\[\\d+\\]/.test(p[p.length - 1]) &&
+                              p.every(t => t === '' || /^\\[\\d+\\]/.test(t)); }""",
+            timeout=RUN_ALL_TIMEOUT_MS)
+    except Exception:
+        state = page.evaluate("""() => [...document.querySelectorAll('.jp-CodeCell')].map(c =>
+            (c.querySelector('.jp-InputPrompt') || {}).textContent + ' | ' +
+            (c.querySelector('.jp-OutputArea') || {innerText: ''}).innerText.slice(0, 200).replace(/\\n/g, ' '))""")
+        raise AssertionError("Run All did not finish; cells:\n" + "\n".join(state)) from None
     errors = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']",
                           has_text="Traceback")
     assert errors.count() == 0, errors.first.inner_text()[:2000]
