@@ -199,7 +199,12 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
         todo[sid] = (src, sig)
     failed = {}
     if todo:
-        grader.prepare([(sid, src if src.is_dir() and not src.is_symlink() else None) for sid, (src, _) in todo.items()])
+        grader.jobs = jobs               # the trusted runs of the reference notebooks, in parallel
+        try:
+            grader.prepare([(sid, src if src.is_dir() and not src.is_symlink() else None)
+                            for sid, (src, _) in todo.items()])
+        finally:
+            grader.jobs = 1              # then one notebook at a time per student, students in parallel
         progress = _Progress(len(todo), progress_stream)
 
         def one(sid):
