@@ -74,9 +74,7 @@ def _copy_course(out: Path) -> None:
     """Copy what the student notebooks need to run (the package, its data, the build files) into ``out``."""
     root = Path(__file__).resolve().parent.parent.parent
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "*.egg-info")
-    shutil.copytree(root / "course_lib", out / "course_lib", ignore=ignore, dirs_exist_ok=True)
-    if (root / "data").is_dir():
-        shutil.copytree(root / "data", out / "data", ignore=ignore, dirs_exist_ok=True)
+    shutil.copytree(root / "course_lib", out / "course_lib", ignore=ignore, dirs_exist_ok=True)  # with its data
     for name in ("pyproject.toml", "environment.yml", "LICENSE", "Makefile"):
         if (root / name).is_file():
             shutil.copy2(root / name, out / name)

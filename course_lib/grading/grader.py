@@ -218,15 +218,11 @@ def _course_fingerprint() -> str:
     import course_lib
 
     h = hashlib.sha256()
-    pkg = Path(course_lib.__file__).resolve().parent
-    roots = [pkg, pkg.parent / "data"]
-    for root in roots:
-        if not root.is_dir():
-            continue
-        for p in sorted(root.rglob("*")):
-            if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".nbi", ".nbc"):
-                h.update(str(p.relative_to(root)).encode())
-                h.update(p.read_bytes())
+    pkg = Path(course_lib.__file__).resolve().parent       # the code and, in course_lib/data, its data
+    for p in sorted(pkg.rglob("*")):
+        if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".nbi", ".nbc"):
+            h.update(str(p.relative_to(pkg)).encode())
+            h.update(p.read_bytes())
     return h.hexdigest()[:24]
 
 
@@ -240,12 +236,7 @@ def kernel_readonly_paths() -> tuple:
     """What a sandboxed kernel may read besides the Python installation: course_lib and its data."""
     import course_lib
 
-    pkg = Path(course_lib.__file__).resolve().parent
-    paths = [pkg]
-    data = pkg.parent / "data"
-    if data.is_dir():
-        paths.append(data)
-    return tuple(str(p) for p in paths)
+    return (str(Path(course_lib.__file__).resolve().parent),)    # the package holds its data
 
 
 def warm_numba_cache(cache_dir: Path) -> str | None:
@@ -257,16 +248,9 @@ def warm_numba_cache(cache_dir: Path) -> str | None:
     stamp = cache_dir / f"warm-{_course_fingerprint()}"
     if stamp.exists():
         return None
-    code = ("import numpy as np\n"
-            "from course_lib import load_robot, dynamics\n"
-            "for name in ('puma600', 'irb140', 'planar_2r'):\n"
-            "    r = load_robot(name); n = r.n; q = np.full(n, 0.1); Q = np.full((3, n), 0.1)\n"
-            "    for x, y in ((q, q), (Q, Q)):\n"
-            "        dynamics.inverse_dynamics(r, x, y, y, impl='numba')\n"
-            "        dynamics.mass_matrix(r, x, impl='numba')\n"
-            "        dynamics.forward_dynamics(r, x, y, y, impl='numba')\n")
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
-    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))       # the course's own `warm` command, into this cache
+    r = subprocess.run([sys.executable, "-m", "course_lib", "warm"], env=env, capture_output=True, text=True,
+                       timeout=600)
     if r.returncode != 0:
         return "could not warm the numba cache: " + (r.stderr.strip().splitlines() or ["?"])[-1][:200]
     stamp.write_text("ok\n")

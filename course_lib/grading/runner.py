@@ -79,6 +79,11 @@ def _keep(out: dict) -> bool:
         HANDOVER_MIME in (out.get("data") or {})
 
 
+def _kernel_call(session, call: str, timeout: float):
+    """Call a function of course_lib.exercises in the kernel (the guard and the hidden seeds)."""
+    return _run(session, f"import course_lib.exercises as __cl_ex\n__cl_ex.{call}\ndel __cl_ex", timeout)
+
+
 def _run(session, code: str, timeout: float):
     """session.run, with anything the kernel's messages make the client raise turned into a dead kernel."""
     from .sandbox import CellResult
@@ -142,9 +147,8 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                     last_exercise = cell.exercise
                     names = reference.exercises[cell.exercise].forbidden
                     if names:
-                        r = _run(session, "import course_lib.exercises as __cl_ex\n"
-                                        f"__cl_ex._forbid({cell.exercise!r}, {list(names)!r})\ndel __cl_ex",
-                                        min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+                        r = _kernel_call(session, f"_forbid({cell.exercise!r}, {list(names)!r})",
+                                         min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
                         if r.status != "ok":
                             run.error = f"could not set up the not-allowed list of {cell.exercise}: {r.reason}"
                             break
@@ -157,9 +161,8 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                         run.error = f"the notebook did not finish within {config.notebook_timeout:g} s"
                         break
                     if seed is not None:
-                        set_seed = (f"import course_lib.exercises as __cl_ex\n"
-                                    f"__cl_ex._set_hidden_seed({cell.exercise!r}, {int(seed)})\ndel __cl_ex")
-                        r = _run(session, set_seed, min(config.cell_timeout, remaining))
+                        r = _kernel_call(session, f"_set_hidden_seed({cell.exercise!r}, {int(seed)})",
+                                         min(config.cell_timeout, remaining))
                         if r.status in ("timeout", "died"):
                             fault = (cell.exercise, _reason(r, "hidden"))
                             break
@@ -194,8 +197,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                     break
                 if cell.exercise and reference.exercises[cell.exercise].forbidden and (
                         last_check.get(cell.exercise, k) == k and cell.role != "given"):
-                    _run(session, "import course_lib.exercises as __cl_ex\n__cl_ex._allow()\ndel __cl_ex",
-                                min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+                    _kernel_call(session, "_allow()", min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
         finally:
             session.shutdown()
         if fault is None or run.error is not None:
