@@ -402,7 +402,7 @@ def test_grader_cannot_run_exits_2(tmp_path, capsys):
     (tmp_path / "student").mkdir()
     args = ["grade", str(tmp_path / "student"), "--reference", str(tmp_path / "empty_ref")]
     assert grading.main(args) == 2
-    assert "no reference notebooks" in capsys.readouterr().out
+    assert "no reference notebooks" in capsys.readouterr().err
     assert grading.main(["grade", str(tmp_path / "student"), "--reference", str(tmp_path / "nowhere")]) == 2
     capsys.readouterr()
 

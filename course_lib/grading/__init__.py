@@ -21,14 +21,16 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
 from . import classroom
+from .course import CourseFolder, CourseNotFoundError, course_folder, package_dir, staged_output
 from .grader import Grader, GradingSetupError, StudentReport, hidden_seed
 from .notebook import NotebookError, read_reference, release_notebook
 
-__all__ = ["notebook_dir", "release", "grade", "update_keys", "Grader", "GradingSetupError", "StudentReport",
+__all__ = ["notebook_dir", "course_folder", "CourseNotFoundError", "release", "grade", "update_keys", "Grader", "GradingSetupError", "StudentReport",
            "hidden_seed", "add_commands", "main", "ReleaseError", "classroom"]
 
 
@@ -37,8 +39,9 @@ class ReleaseError(RuntimeError):
 
 
 def notebook_dir() -> Path:
-    """The course's ``notebooks/`` folder (beside ``course_lib/`` in the repository)."""
-    return Path(__file__).resolve().parent.parent.parent / "notebooks"
+    """The instructor notebooks of the course folder (:func:`~.course.course_folder`: found from the current
+    folder, else the checkout the package belongs to); CourseNotFoundError when there is none."""
+    return course_folder(option=None).notebooks
 
 
 def _write_nb(path: Path, nb: dict) -> None:
@@ -70,58 +73,84 @@ and Ubuntu); see LICENSE for the licence.
 """
 
 
-def _copy_course(out: Path) -> None:
-    """Copy what the student notebooks need to run (the package, its data, the build files) into ``out``."""
-    root = Path(__file__).resolve().parent.parent.parent
+#: The build files of a student course, taken from the course folder (the first two are needed by ``make lab``).
+BUILD_FILES = ("pyproject.toml", "Makefile", "environment.yml", "LICENSE")
+
+
+def _copy_course(course: CourseFolder, out: Path) -> None:
+    """Copy what the student notebooks need to run (the package, its data, the build files) into ``out``.
+
+    The package is the course folder's own ``course_lib/`` when it has one (a checkout), else the
+    running package (an installed one); either must hold no notebook (the solutions stay with the
+    instructor).
+    """
+    missing = [name for name in BUILD_FILES[:2] if not (course.root / name).is_file()]
+    if missing:
+        raise ReleaseError(f"{course.root} has no {' or '.join(missing)} for the student course: give --source "
+                           "the course repository (with pyproject.toml and Makefile beside notebooks/), or "
+                           "--notebooks-only")
+    pkg = course.root / "course_lib"
+    if not (pkg / "__init__.py").is_file():
+        pkg = package_dir()
+    notebooks = sorted(str(p.relative_to(pkg)) for p in pkg.rglob("*.ipynb"))
+    if notebooks:
+        raise ReleaseError(f"the package {pkg} holds notebooks ({', '.join(notebooks[:3])}): it would hand "
+                           "them to the students; remove them")
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "*.egg-info")
-    shutil.copytree(root / "course_lib", out / "course_lib", ignore=ignore, dirs_exist_ok=True)  # with its data
-    for name in ("pyproject.toml", "environment.yml", "LICENSE", "Makefile"):
-        if (root / name).is_file():
-            shutil.copy2(root / name, out / name)
+    shutil.copytree(pkg, out / "course_lib", ignore=ignore)         # with its data
+    for name in BUILD_FILES:
+        if (course.root / name).is_file():
+            shutil.copy2(course.root / name, out / name)
     (out / "README.md").write_text(_STUDENT_README, encoding="utf-8")
 
 
 def release(out_dir, src_dir=None, *, force: bool = False, complete: bool | None = None) -> list[Path]:
-    """Write the student release of the notebooks of ``src_dir`` (default the course's) into ``out_dir``.
+    """Write the student release of the notebooks of ``src_dir`` (default the course folder's) into ``out_dir``.
 
-    With ``complete`` (the default for the course's own notebooks) the release is a whole student
-    course: ``out_dir/notebooks/`` with the student notebooks, plus the package, its data, the build
-    files and a student README, so that the folder can be published as it is.  Otherwise (the default
-    for another ``src_dir``) only the notebooks are written, into ``out_dir`` itself.  Refuses
-    (ReleaseError) to write over notebooks already there unless ``force``: they could be a student's
-    work.  Returns the notebooks written.
+    With ``complete`` (the default for the course folder found by :func:`~.course.course_folder`)
+    the release is a whole student course: ``out_dir/notebooks/`` with the student notebooks, plus
+    the package, its data, the build files and a student README, so that the folder can be published
+    as it is.  Otherwise (the default for a ``src_dir`` given) only the notebooks are written, into
+    ``out_dir`` itself.  Refuses (ReleaseError) to write over notebooks already there unless
+    ``force``: they could be a student's work.  The release is built in a temporary folder and moved
+    into ``out_dir`` only when complete (:func:`~.course.staged_output`): a failure writes nothing.
+    Returns the notebooks written.
     """
-    src = Path(src_dir) if src_dir else notebook_dir()
+    course = course_folder(src_dir)
     if complete is None:
         complete = src_dir is None
-    base = Path(out_dir)
-    out = base / "notebooks" if complete else base
-    if out.exists() and any(out.glob("*.ipynb")) and not force:
-        raise ReleaseError(f"{out} already holds notebooks (a student's work?); use --force to overwrite")
+    src = course.notebooks
+    if not src.is_dir():
+        raise ReleaseError(f"the notebook folder {str(src)!r} does not exist")
     refs = []
     for path in sorted(src.glob("*.ipynb")):
         try:
             refs.append(read_reference(path))
         except NotebookError as exc:
             raise ReleaseError(str(exc)) from None
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for ref in refs:
-        target = out / ref.name
-        _write_nb(target, release_notebook(ref))
-        written.append(target)
-    for extra in ("nbval_sanitize.cfg",):
-        if (src / extra).exists():
-            shutil.copy2(src / extra, out / extra)
-    if complete:
-        _copy_course(base)
-    return written
+    if not refs:
+        raise ReleaseError(f"no notebooks (*.ipynb) in {str(src)!r}: nothing to release")
+    base = Path(out_dir)
+    out = base / "notebooks" if complete else base
+    if out.exists() and any(out.glob("*.ipynb")) and not force:
+        raise ReleaseError(f"{out} already holds notebooks (a student's work?); use --force to overwrite")
+    with staged_output(base, whole=("notebooks", "course_lib") if complete else ()) as stage:
+        nb_out = stage / "notebooks" if complete else stage
+        nb_out.mkdir(exist_ok=True)
+        for ref in refs:
+            _write_nb(nb_out / ref.name, release_notebook(ref))
+        for extra in ("nbval_sanitize.cfg",):
+            if (src / extra).exists():
+                shutil.copy2(src / extra, nb_out / extra)
+        if complete:
+            _copy_course(course, stage)
+    return [out / ref.name for ref in refs]
 
 
 def grade(student_dir, reference_dir=None, **kwargs) -> StudentReport:
     """Grade one student's folder; keyword arguments as :class:`Grader` (plus ``student``)."""
     student = kwargs.pop("student", None)
-    grader = Grader(reference_dir or notebook_dir(), **kwargs)
+    grader = Grader(course_folder(reference_dir, option="--reference").notebooks, **kwargs)
     return grader.grade(student_dir, student)
 
 
@@ -190,14 +219,20 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
 # ----------------------------------------------------------------------------------------------------
 # Command line
 # ----------------------------------------------------------------------------------------------------
+def _error(message) -> int:
+    """Print the one line ``error: ...`` on stderr; exit status 2."""
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
 def _cmd_release(args) -> int:
     try:
-        complete = False if args.notebooks_only else (None if args.source else True)
-        for path in release(args.dir, args.source, force=args.force, complete=complete):
+        course = course_folder(args.source)
+        print(f"instructor notebooks: {course.notebooks} ({course.found})")
+        for path in release(args.dir, course.notebooks, force=args.force, complete=not args.notebooks_only):
             print(f"wrote {path}")
-    except ReleaseError as exc:
-        print(f"error: {exc}")
-        return 2
+    except (ReleaseError, GradingSetupError, OSError) as exc:
+        return _error(exc)
     return 0
 
 
@@ -209,11 +244,11 @@ def _grader_kwargs(args) -> dict:
 
 def _cmd_grade(args) -> int:
     try:
-        grader = Grader(args.reference or notebook_dir(), only=args.only, jobs=args.jobs, **_grader_kwargs(args))
+        course = course_folder(args.reference, option="--reference")
+        grader = Grader(course.notebooks, only=args.only, jobs=args.jobs, **_grader_kwargs(args))
         report = grader.grade(args.dir, args.student)
     except GradingSetupError as exc:
-        print(f"error: {exc}")
-        return 2
+        return _error(exc)
     print(report.table())
     if args.feedback:
         Path(args.feedback).write_text(report.feedback(), encoding="utf-8")
@@ -224,26 +259,38 @@ def _cmd_grade_class(args) -> int:
     from .classroom import grade_class
 
     try:
-        result = grade_class(args.classdir, args.output, reference_dir=args.reference or notebook_dir(),
-                             jobs=args.jobs, feedback_dir=args.feedback_dir, only=args.only, force=args.force,
-                             manual=args.manual, **_grader_kwargs(args))
+        course = course_folder(args.reference, option="--reference")
+        result = grade_class(args.classdir, args.output, reference_dir=course.notebooks, jobs=args.jobs,
+                             feedback_dir=args.feedback_dir, only=args.only, force=args.force, manual=args.manual,
+                             layout=args.layout, student_ids=args.student_ids, strip_prefix=args.strip_prefix,
+                             **_grader_kwargs(args))
     except GradingSetupError as exc:
-        print(f"error: {exc}")
-        return 2
+        return _error(exc)
     n = len(result.reports)
+    print(f"reference: {course.notebooks} ({course.found}); students: {result.class_dir}"
+          + (f" ({len(result.nbgrader_layout)} in nbgrader's layout)" if result.nbgrader_layout else ""))
+    renamed = {name: sid for name, sid in result.ids.items() if name != sid}
+    if renamed:
+        print(f"student ids: {', '.join(f'{name} -> {sid}' for name, sid in sorted(renamed.items()))}")
     print(f"graded {n} students ({len(result.reused)} unchanged since the last run, reused); "
           f"gradebook {result.gradebook}; feedback in {result.feedback_dir}")
     for sid in sorted(result.reports):
         rep = result.reports[sid]
         print(f"  {sid}: {rep.points:g} of {rep.max_points:g} autograded points"
-              + (f" ({len(rep.warnings)} warnings)" if rep.warnings else ""))
+              + (f" ({len(rep.warnings)} warnings)" if rep.warnings else "")
+              + (f": {result.unmatched[sid]}" if sid in result.unmatched else ""))
     for sid, why in sorted(result.failed.items()):
         print(f"  {sid}: NOT GRADED: {why}")
-    return 0 if not result.failed else 1
+    if result.nothing_matched:
+        return _error(f"no student's notebooks matched the reference in {result.class_dir} (a wrong class "
+                      "folder, --layout or --reference?); the gradebook lists every student with the reason")
+    return 1 if (result.failed or result.unmatched) else 0
 
 
 def _timeouts(p) -> None:
-    p.add_argument("--reference", default=None, help="folder of instructor notebooks (default: the course's)")
+    p.add_argument("--reference", default=None,
+                   help="the course repository or its folder of instructor notebooks (default: found from the "
+                        "current folder, docs/grading.md)")
     p.add_argument("--cell-timeout", type=float, default=120.0, help="seconds per cell (default 120)")
     p.add_argument("--notebook-timeout", type=float, default=600.0, help="seconds per notebook (default 600)")
     p.add_argument("--memory-limit", type=float, default=4.0, help="GB of address space per kernel (default 4)")
@@ -258,17 +305,19 @@ def _timeouts(p) -> None:
 
 
 def _cmd_export_nbgrader(args) -> int:
-    from .nbgrader_export import export_nbgrader
+    from .nbgrader_export import CONFIG_NAME, STUDENT_CONFIG_NAME, export_nbgrader
 
     try:
-        written = export_nbgrader(args.out, args.source, course_id=args.course_id, only=args.only)
-    except GradingSetupError as exc:
-        print(f"error: {exc}")
-        return 2
+        course = course_folder(args.source)
+        print(f"instructor notebooks: {course.notebooks} ({course.found})")
+        written = export_nbgrader(args.out, course.notebooks, course_id=args.course_id, only=args.only)
+    except (GradingSetupError, OSError) as exc:
+        return _error(exc)
+    out = Path(args.out).absolute()
     for path in written:
         print(f"wrote {path}")
-    print(f"wrote {Path(args.out) / 'nbgrader_config.py'}; next: cd {args.out} && nbgrader generate_assignment "
-          f"{written[0].parent.name if written else 'NN_topic'}")
+    print(f"wrote {out / CONFIG_NAME} (the instructor's) and {out / STUDENT_CONFIG_NAME} (for the students' "
+          f"servers); next: cd {out} && nbgrader generate_assignment {written[0].parent.name}")
     return 0
 
 
@@ -280,10 +329,12 @@ def add_commands(sub) -> None:
                                    "and hidden checks, instructor cells and rubrics removed; the package, its "
                                    "data, the build files and a student README are copied beside it.")
     r.add_argument("dir")
-    r.add_argument("--source", default=None, help="folder of instructor notebooks (default: the course's)")
+    r.add_argument("--source", default=None,
+                   help="the course repository or its folder of instructor notebooks (default: found from the "
+                        "current folder, docs/grading.md)")
     r.add_argument("--force", action="store_true", help="write into a folder that already holds notebooks")
     r.add_argument("--notebooks-only", action="store_true",
-                   help="write only the notebooks into DIR (default for --source: the whole student course)")
+                   help="write only the notebooks into DIR (default: the whole student course)")
     r.set_defaults(func=_cmd_release)
     g = sub.add_parser("grade", help="grade one student's notebooks in DIR (exit 0 only if all pass)",
                        description="Rebuild each notebook of DIR from the reference with only the student's "
@@ -297,15 +348,26 @@ def add_commands(sub) -> None:
     _timeouts(g)
     g.set_defaults(func=_cmd_grade)
     c = sub.add_parser("grade-class", help="grade every student folder (or zip) of CLASSDIR into a gradebook",
-                       description="Grade one subfolder (or .zip) per student, the folder name being the "
-                                   "student id, in parallel; write the gradebook CSV and one feedback file per "
-                                   "student; resume where a previous run stopped unless --force.")
+                       description="Grade one subfolder (or .zip) per student, or nbgrader's submitted/ folder, "
+                                   "the folder name being the student id, in parallel; write the gradebook CSV and "
+                                   "one feedback file per student; resume where a previous run stopped unless "
+                                   "--force. Exit status 0 when every student was graded, 1 when a student could "
+                                   "not be graded or none of a student's notebooks matched the reference, 2 when "
+                                   "nothing matched for anyone or grading could not run.")
     c.add_argument("classdir")
     c.add_argument("-o", "--output", required=True, metavar="GRADEBOOK.csv")
     c.add_argument("--feedback-dir", default=None, help="feedback folder (default: GRADEBOOK_feedback/)")
     c.add_argument("--force", action="store_true", help="regrade students graded before")
     c.add_argument("--manual", default=None, metavar="MARKS.csv",
                    help="hand marks of written answers: columns student, exercise, points")
+    c.add_argument("--layout", choices=classroom.LAYOUTS, default="auto",
+                   help="folders: CLASSDIR/<student>/ holds the notebooks (or a zip); nbgrader: CLASSDIR is "
+                        "nbgrader's submitted/ (or its course root), <student>/<assignment>/<assignment>.ipynb; "
+                        "auto (default): each student's folder as its shape shows")
+    c.add_argument("--student-ids", default=None, metavar="MAP.csv",
+                   help="gradebook ids: a CSV with columns nbgrader_id (the folder name), student_id")
+    c.add_argument("--strip-prefix", default=None, metavar="PREFIX",
+                   help="remove PREFIX from folder names not in --student-ids (jupyter- on The Littlest JupyterHub)")
     _timeouts(c)
     c.set_defaults(func=_cmd_grade_class)
     e = sub.add_parser("export-nbgrader", help="write the course as an nbgrader course root into OUT",
@@ -313,7 +375,9 @@ def add_commands(sub) -> None:
                                    "assignment per notebook, with nbgrader's solution, autograded-test, "
                                    "hidden-test, manually graded and locked cells (docs/jupyterhub.md).")
     e.add_argument("out")
-    e.add_argument("--source", default=None, help="folder of instructor notebooks (default: the course's)")
+    e.add_argument("--source", default=None,
+                   help="the course repository or its folder of instructor notebooks (default: found from the "
+                        "current folder, docs/grading.md)")
     e.add_argument("--course-id", default="robot-dynamics")
     e.add_argument("--only", nargs="+", default=None, metavar="NOTEBOOK", help="export only these notebooks")
     e.set_defaults(func=_cmd_export_nbgrader)

@@ -1,4 +1,10 @@
-"""Grade a whole class: one folder (or zip) per student, in parallel, into a gradebook and feedback files."""
+"""Grade a whole class: one folder (or zip) per student, in parallel, into a gradebook and feedback files.
+
+Two layouts of the class folder are read: the course's own, one folder (or zip) per student holding the
+notebooks (or a ``notebooks/`` folder), and nbgrader's, ``submitted/<student>/<assignment>/<assignment>.ipynb``
+(the assignment being the notebook's name without ``.ipynb``, as ``export-nbgrader`` makes them).  A
+student's id is its folder's name, optionally mapped (:func:`map_student_ids`).
+"""
 from __future__ import annotations
 
 import csv
@@ -11,12 +17,16 @@ import tempfile
 import threading
 import zipfile
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
 from .grader import Grader, GradingSetupError, StudentReport
 
-__all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students", "summary_path"]
+__all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students", "summary_path",
+           "map_student_ids", "LAYOUTS"]
+
+#: The layouts of a class folder: ``auto`` reads each student's folder in the layout its shape shows.
+LAYOUTS = ("auto", "folders", "nbgrader")
 
 _MAX_ZIP_BYTES = 200 * 2**20
 _MAX_ZIP_FILES = 2000
@@ -85,6 +95,98 @@ def find_students(class_dir) -> dict:
     return students
 
 
+def map_student_ids(names, map_file=None, strip_prefix: str | None = None) -> dict:
+    """Folder name -> student id of the gradebook.
+
+    A folder named in ``map_file`` (a CSV with the columns ``nbgrader_id, student_id``) gets the id the
+    file gives it; any other folder its name, less ``strip_prefix`` if it starts with it (``jupyter-``:
+    The Littlest JupyterHub's unix users are ``jupyter-<name>``).  GradingSetupError naming the file,
+    line and value for a bad map, and when two folders would get the same id.
+    """
+    mapping, problems = {}, []
+    if map_file is not None:
+        path = Path(map_file)
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except OSError as exc:
+            raise GradingSetupError(f"{path}: cannot read the student-id map: {exc}") from None
+        reader = csv.DictReader(text.splitlines())
+        fields = [f.strip() for f in reader.fieldnames or []]
+        if not {"nbgrader_id", "student_id"} <= set(fields):
+            raise GradingSetupError(f"{path}: the header must name the columns nbgrader_id, student_id "
+                                    f"(it has {', '.join(fields) or 'none'})")
+        for line, row in enumerate(reader, start=2):
+            row = {k.strip(): (v or "").strip() for k, v in row.items() if k}
+            folder, sid = row["nbgrader_id"], row["student_id"]
+            where = f"{path.name} line {line}"
+            if not folder or not sid:
+                problems.append(f"{where}: empty {'nbgrader_id' if not folder else 'student_id'}")
+            elif folder in mapping:
+                problems.append(f"{where}: a second row for nbgrader_id {folder!r}")
+            elif sid.startswith((".", "_")) or "/" in sid or "\\" in sid:
+                problems.append(f"{where}: student_id {sid!r} cannot name a feedback file")
+            else:
+                mapping[folder] = sid
+    ids = {}
+    for name in names:
+        if name in mapping:
+            ids[name] = mapping[name]
+        elif strip_prefix and name.startswith(strip_prefix) and len(name) > len(strip_prefix):
+            ids[name] = name[len(strip_prefix):]
+        else:
+            ids[name] = name
+    by_id: dict = {}
+    for name, sid in ids.items():
+        by_id.setdefault(sid, []).append(name)
+    problems += [f"folders {', '.join(map(repr, folders))} would all be student {sid!r}"
+                 for sid, folders in by_id.items() if len(folders) > 1]
+    if problems:
+        raise GradingSetupError("student ids: " + "; ".join(problems))
+    return ids
+
+
+def _nbgrader_root(class_dir: Path, layout: str) -> Path:
+    """nbgrader's ``submitted/`` when ``class_dir`` is an nbgrader course root, else ``class_dir``."""
+    sub = class_dir / "submitted"
+    if layout != "folders" and sub.is_dir() and (layout == "nbgrader" or (class_dir / "nbgrader_config.py").is_file()):
+        return sub
+    return class_dir
+
+
+def _is_nbgrader_submission(folder: Path, references) -> bool:
+    """A student's folder of nbgrader's shape: no notebook of its own, an assignment folder holding one."""
+    if folder.is_symlink() or not folder.is_dir() or any(folder.glob("*.ipynb")) or \
+            any((folder / "notebooks").glob("*.ipynb")):
+        return False
+    return any(any((folder / Path(r.name).stem).glob("*.ipynb")) for r in references)
+
+
+def _gather_nbgrader(src: Path, references, target: Path) -> list:
+    """Copy nbgrader's ``src/<assignment>/<assignment>.ipynb`` (and the assignment's other files) flat
+    into ``target``; returns the notebooks of ``src`` that match no reference, as ``assignment/name``."""
+    target.mkdir(parents=True)
+    names = {r.name for r in references}
+    for ref in references:
+        folder = src / Path(ref.name).stem
+        if folder.is_symlink() or not folder.is_dir():
+            continue
+        for p in sorted(folder.iterdir()):
+            if p.suffix != ".ipynb" or p.name == ref.name:     # a link is copied as a link: the grader refuses it
+                if p.is_dir() and not p.is_symlink():
+                    shutil.copytree(p, target / p.name, symlinks=True, dirs_exist_ok=True)
+                else:
+                    shutil.copy2(p, target / p.name, follow_symlinks=False)
+    return sorted(str(p.relative_to(src)) for p in src.glob("*/*.ipynb")
+                  if p.name not in names or p.parent.name != p.stem)
+
+
+def _unmatched_reason(report: StudentReport, references) -> str:
+    names = [r.name for r in references]
+    expected = ", ".join(names[:3]) + (f", ... ({len(names)} notebooks)" if len(names) > 3 else "")
+    found = ", ".join(report.ignored[:5]) + (" ..." if len(report.ignored) > 5 else "") if report.ignored else "none"
+    return f"no notebook matched the reference (expected {expected}; found {found})"
+
+
 def _digest(path: Path) -> str:
     h = hashlib.sha256()
     if path.is_symlink():
@@ -141,11 +243,20 @@ def read_manual_marks(path, students, exercises: dict) -> dict:
 
 @dataclass
 class ClassResult:
-    reports: dict
+    reports: dict                   # student id -> StudentReport
     gradebook: Path
     feedback_dir: Path
-    reused: list
-    failed: dict
+    reused: list                    # student ids whose earlier report was reused
+    failed: dict                    # student id -> why the submission could not be graded at all
+    unmatched: dict = field(default_factory=dict)   # student id -> why none of its notebooks matched
+    ids: dict = field(default_factory=dict)         # folder name -> student id
+    nbgrader_layout: list = field(default_factory=list)  # student ids read in nbgrader's layout
+    class_dir: Path | None = None   # the folder the students were read from
+
+    @property
+    def nothing_matched(self) -> bool:
+        """No student's submission matched the reference (a wrong folder, layout or reference)."""
+        return not any(rep.matched for rep in self.reports.values())
 
 
 class _Progress:
@@ -169,13 +280,26 @@ class _Progress:
 
 
 def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None, feedback_dir=None, only=None,
-                force: bool = False, manual=None, progress_stream=None, **grader_kwargs) -> ClassResult:
-    """Grade every student of ``class_dir``; write the gradebook CSV and one feedback file per student."""
+                force: bool = False, manual=None, layout: str = "auto", student_ids=None, strip_prefix=None,
+                progress_stream=None, **grader_kwargs) -> ClassResult:
+    """Grade every student of ``class_dir``; write the gradebook CSV and one feedback file per student.
+
+    ``layout``: ``folders`` (one folder or zip per student holding the notebooks), ``nbgrader``
+    (``class_dir`` is nbgrader's ``submitted/``, or its course root), or ``auto`` (each folder read in
+    the layout its shape shows; a course root with ``nbgrader_config.py`` and ``submitted/`` is read as
+    nbgrader's).  ``student_ids``, ``strip_prefix``: see :func:`map_student_ids`.  A student none of
+    whose notebooks matches the reference is graded zero and listed in ``unmatched`` with the reason.
+    """
     import os
 
-    students = find_students(class_dir)
+    if layout not in LAYOUTS:
+        raise GradingSetupError(f"layout {layout!r}: choose from {', '.join(LAYOUTS)}")
+    class_dir = _nbgrader_root(Path(class_dir), layout)
+    folders = find_students(class_dir)
     jobs = max(1, jobs or os.cpu_count() or 1)
     grader = Grader(reference_dir, only=only, jobs=1, **grader_kwargs)
+    ids = map_student_ids(folders, student_ids, strip_prefix)
+    students = {ids[name]: src for name, src in folders.items()}
     exercises = {e.id: e for r in grader.references for e in r.exercises.values()}
     marks = read_manual_marks(manual, students, exercises) if manual else {}
     gradebook = Path(gradebook)
@@ -197,46 +321,63 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
             except (ValueError, KeyError, TypeError):
                 pass
         todo[sid] = (src, sig)
+    nbgrader_shaped = [sid for sid, src in students.items()
+                       if (layout == "nbgrader" and src.is_dir() and not src.is_symlink())
+                       or (layout == "auto" and _is_nbgrader_submission(src, grader.references))]
     failed = {}
-    if todo:
-        grader.jobs = jobs               # the trusted runs of the reference notebooks, in parallel
-        try:
-            grader.prepare([(sid, src if src.is_dir() and not src.is_symlink() else None)
-                            for sid, (src, _) in todo.items()])
-        finally:
-            grader.jobs = 1              # then one notebook at a time per student, students in parallel
-        progress = _Progress(len(todo), progress_stream)
+    with tempfile.TemporaryDirectory(prefix="course-class-nbgrader-") as gathered:
+        views = {}                       # a student in nbgrader's layout: the notebooks gathered flat
+        for sid in nbgrader_shaped:
+            if sid in todo:
+                folder = Path(gathered) / sid
+                views[sid] = (folder, _gather_nbgrader(students[sid], grader.references, folder))
+        if todo:
+            grader.jobs = jobs               # the trusted runs of the reference notebooks, in parallel
+            try:
+                grader.prepare([(sid, views[sid][0] if sid in views else
+                                 (src if src.is_dir() and not src.is_symlink() else None))
+                                for sid, (src, _) in todo.items()])
+            finally:
+                grader.jobs = 1              # then one notebook at a time per student, students in parallel
+            progress = _Progress(len(todo), progress_stream)
 
-        def one(sid):
-            src, sig = todo[sid]
-            with tempfile.TemporaryDirectory(prefix="course-class-") as tmp:
-                folder = src
-                if src.is_symlink():
-                    raise ValueError(f"{src.name} is a symbolic link, not a student's folder")
-                if src.is_file():
+            def one(sid):
+                src, sig = todo[sid]
+                with tempfile.TemporaryDirectory(prefix="course-class-") as tmp:
+                    if sid in views:
+                        folder, others = views[sid]
+                        report = grader.grade(folder, sid, prepared=True, allow_empty=True)
+                        report.ignored += others
+                    else:
+                        folder = src
+                        if src.is_symlink():
+                            raise ValueError(f"{src.name} is a symbolic link, not a student's folder")
+                        if src.is_file():
+                            try:
+                                folder = safe_extract(src, Path(tmp) / sid)
+                            except ValueError:
+                                raise
+                            except Exception as exc:  # noqa: BLE001 - any broken zip fails that student only
+                                raise ValueError(f"{src.name}: cannot be unpacked ({type(exc).__name__}: {exc})") from None
+                        report = grader.grade(folder, sid, prepared=True, allow_empty=True)
+                (state_dir / f"{sid}.json").write_text(json.dumps({"signature": sig, "report": report.to_json()}))
+                return report
+
+            with ThreadPoolExecutor(max_workers=jobs) as pool:
+                futures = {pool.submit(one, sid): sid for sid in todo}
+                for fut in as_completed(futures):
+                    sid = futures[fut]
                     try:
-                        folder = safe_extract(src, Path(tmp) / sid)
-                    except ValueError:
-                        raise
-                    except Exception as exc:  # noqa: BLE001 - any broken zip fails that student only
-                        raise ValueError(f"{src.name}: cannot be unpacked ({type(exc).__name__}: {exc})") from None
-                report = grader.grade(folder, sid, prepared=True, allow_empty=True)
-            (state_dir / f"{sid}.json").write_text(json.dumps({"signature": sig, "report": report.to_json()}))
-            return report
-
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(one, sid): sid for sid in todo}
-            for fut in as_completed(futures):
-                sid = futures[fut]
-                try:
-                    reports[sid] = fut.result()
-                    progress.step(sid)
-                except (ValueError, OSError) as exc:   # an unsafe or unreadable zip or link: that student only
-                    failed[sid] = str(exc)
-                    progress.step(f"{sid}: not graded")
-    _write_outputs(grader, students, reports, failed, marks, gradebook, feedback_dir)
+                        reports[sid] = fut.result()
+                        progress.step(sid)
+                    except (ValueError, OSError) as exc:   # an unsafe or unreadable zip or link: that student only
+                        failed[sid] = str(exc)
+                        progress.step(f"{sid}: not graded")
+    unmatched = {sid: _unmatched_reason(rep, grader.references) for sid, rep in reports.items() if not rep.matched}
+    _write_outputs(grader, students, reports, failed, unmatched, marks, gradebook, feedback_dir)
     return ClassResult(reports=reports, gradebook=gradebook, feedback_dir=feedback_dir, reused=reused,
-                       failed=failed)
+                       failed=failed, unmatched=unmatched, ids=ids, nbgrader_layout=nbgrader_shaped,
+                       class_dir=class_dir)
 
 
 def summary_path(gradebook: Path) -> Path:
@@ -244,17 +385,18 @@ def summary_path(gradebook: Path) -> Path:
     return gradebook.with_name(gradebook.stem + "_written_answers.md")
 
 
-def _write_outputs(grader, students, reports, failed, marks, gradebook, feedback_dir) -> None:
+def _write_outputs(grader, students, reports, failed, unmatched, marks, gradebook, feedback_dir) -> None:
     exercises = [e for r in grader.references for e in r.exercises.values()]
     max_total = sum(e.points for e in exercises)
     gradebook.parent.mkdir(parents=True, exist_ok=True)
     with open(gradebook, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["student", *[e.id for e in exercises], "total", "max"])
+        w.writerow(["student", *[e.id for e in exercises], "total", "max", "note"])
         for sid in students:
             rep = reports.get(sid)
             if rep is None:
-                w.writerow([sid, *["" for _ in exercises], "", f"{max_total:g}"])
+                w.writerow([sid, *["" for _ in exercises], "", f"{max_total:g}",
+                            f"not graded: {failed.get(sid, 'no report')}"])
                 continue
             by_id = {e.id: e for e in rep.exercises}
             row, total = [], 0.0
@@ -268,10 +410,12 @@ def _write_outputs(grader, students, reports, failed, marks, gradebook, feedback
                     pts = r.points if r else 0.0
                     row.append(f"{pts:g}")
                     total += pts
-            w.writerow([sid, *row, f"{total:g}", f"{max_total:g}"])
+            w.writerow([sid, *row, f"{total:g}", f"{max_total:g}", unmatched.get(sid, "")])
     feedback_dir.mkdir(parents=True, exist_ok=True)
     for sid, rep in reports.items():
         text = rep.feedback()
+        if sid in unmatched:
+            text = text.replace("\n\n", f"\n\n**Graded zero: {unmatched[sid]}.**\n\n", 1)
         extra = [f"- {e.id}: {marks[(sid, e.id)]:g} of {e.points:g} points (marked by hand)"
                  for e in exercises if e.manual and (sid, e.id) in marks]
         if extra:

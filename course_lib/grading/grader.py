@@ -29,11 +29,15 @@ from . import answers as _answers
 from .notebook import NotebookError, Reference, read_reference, read_submission, static_scan
 from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
 
-__all__ = ["GradingSetupError", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
+__all__ = ["GradingSetupError", "NOTEBOOK_MISSING", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
            "hidden_seed", "load_references", "printable", "DEFAULT_SECRET"]
 
 DEFAULT_SECRET = "course_lib-default-secret"
 SECRET_ENV = "COURSE_LIB_GRADING_SECRET"
+
+
+#: A notebook result's error when the submission holds no notebook of that name.
+NOTEBOOK_MISSING = "notebook missing"
 
 
 class GradingSetupError(RuntimeError):
@@ -87,6 +91,11 @@ class StudentReport:
     @property
     def points(self) -> float:
         return sum(e.points for e in self.exercises)
+
+    @property
+    def matched(self) -> list:
+        """The reference notebooks the submission holds (graded, or refused or unreadable with a reason)."""
+        return [nb.name for nb in self.notebooks if nb.error != NOTEBOOK_MISSING]
 
     @property
     def max_points(self) -> float:
@@ -447,8 +456,8 @@ class Grader:
             fail_all(res.error)
             return res
         if not sub_path.is_file():
-            res.error = "notebook missing"
-            fail_all("notebook missing")
+            res.error = NOTEBOOK_MISSING
+            fail_all(NOTEBOOK_MISSING)
             return res
         try:
             sub = read_submission(sub_path, ref)

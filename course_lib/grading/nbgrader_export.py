@@ -25,21 +25,50 @@ import re
 import tempfile
 from pathlib import Path
 
-__all__ = ["export_nbgrader", "NBGRADER_CONFIG", "EXPORT_STUDENT"]
+__all__ = ["export_nbgrader", "NBGRADER_CONFIG", "STUDENT_CONFIG", "EXPORT_STUDENT", "CONFIG_NAME",
+           "STUDENT_CONFIG_NAME"]
 
 EXPORT_STUDENT = "nbgrader-export"
 
-NBGRADER_CONFIG = '''"""nbgrader configuration of the robot-dynamics course (written by python -m course_lib export-nbgrader)."""
+NBGRADER_CONFIG = '''"""nbgrader configuration of the robot-dynamics course (written by python -m course_lib export-nbgrader).
+
+The instructor's: read by nbgrader run in this folder, or copied to ~/.jupyter/nbgrader_config.py for the
+formgrader (which reads no course folder's config unless the server was started in it).
+"""
 c = get_config()  # noqa: F821 - provided by nbgrader
 
 c.CourseDirectory.course_id = {course_id!r}
+# where the course is, wherever nbgrader is started (the formgrader lists nothing without it)
+c.CourseDirectory.root = {root!r}
+# the instructor's commands act on every student, even where a global configuration names one
+c.CourseDirectory.student_id = "*"
 # the stub of a solution cell, and of a written answer
 c.ClearSolutions.code_stub = {{"python": 'raise NotImplementedError("write your solution here")'}}
 c.ClearSolutions.text_stub = "_Write your answer here._"
-# course cells may run longer than nbgrader's default of 30 s (simulations, symbolic derivations)
+# course cells may run longer than nbgrader's default of 30 s (simulations, symbolic derivations); nbgrader's
+# Execute always runs on after a cell's error (its allow_errors is fixed, not a setting)
 c.Execute.timeout = {timeout}
-c.Execute.allow_errors = True
 '''
+
+#: The students' side: the hub's user name as nbgrader's student id (written beside the course's configuration).
+STUDENT_CONFIG = '''"""nbgrader configuration of the students' servers of the robot-dynamics course (written by export-nbgrader).
+
+Install it where every student's server reads it, /etc/jupyter/nbgrader_config.py on a JupyterHub
+(with the exchange's c.Exchange.root if it is not the default).  nbgrader names a submission after the
+unix user (jupyter-<name> on The Littlest JupyterHub, root in a container) unless that user is jovyan;
+here the hub's user name, JUPYTERHUB_USER, is the student's id instead.
+"""
+import os
+
+c = get_config()  # noqa: F821 - provided by nbgrader
+
+c.CourseDirectory.course_id = {course_id!r}
+if os.environ.get("JUPYTERHUB_USER"):
+    c.CourseDirectory.student_id = os.environ["JUPYTERHUB_USER"]
+'''
+
+#: The file names of the two configurations in the export.
+CONFIG_NAME, STUDENT_CONFIG_NAME = "nbgrader_config.py", "nbgrader_config_students.py"
 
 
 def _meta(**kw) -> dict:
@@ -52,19 +81,25 @@ def _lines(text: str) -> list:
 
 def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics", only=None,
                     secret: str = "nbgrader-export", cell_timeout: float = 300.0, cache_dir=None) -> list[Path]:
-    """Write an nbgrader course root into ``out_dir``; returns the source notebooks written."""
+    """Write an nbgrader course root into ``out_dir``; returns the source notebooks written.
+
+    ``src_dir``: the instructor notebooks (default: the course folder's, :func:`~.course.course_folder`).
+    The export is built in a temporary folder and moved into ``out_dir`` only when complete: each
+    ``source/<assignment>/`` and the two configurations replace their earlier versions, and the rest of
+    an existing course root (``release/``, ``submitted/``, the gradebook) is kept.
+    """
     from ..exercises import make_key
-    from . import notebook_dir
     from .answers import decode
+    from .course import course_folder, staged_output
     from .grader import Grader, hidden_seed
 
-    src = Path(src_dir) if src_dir else notebook_dir()
-    out = Path(out_dir)
+    src = course_folder(src_dir).notebooks
+    out = Path(out_dir).absolute()
     with tempfile.TemporaryDirectory(prefix="nbgrader-export-") as tmp:
         grader = Grader(src, only=only, secret=secret, sandbox=False, cache_dir=cache_dir or tmp, jobs=2)
         if any(e.hidden for r in grader.references for e in r.exercises.values()):
             grader.prepare([EXPORT_STUDENT])
-        written = []
+        notebooks = []
         for ref in grader.references:
             expected = grader._expected.get(ref.name, {"visible": {}, "hidden": {}})
             nb = copy.deepcopy(ref.nb)
@@ -112,14 +147,17 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
                         del cell["metadata"]["tags"]
                 cells_out.append(cell)
             nb["cells"] = cells_out
-            stem = ref.path.stem
-            target = out / "source" / stem / f"{stem}.ipynb"
-            target.parent.mkdir(parents=True, exist_ok=True)
+            notebooks.append((ref.path.stem, nb))
+    stems = [stem for stem, _ in notebooks]
+    with staged_output(out, whole=[f"source/{stem}" for stem in stems]) as stage:
+        for stem, nb in notebooks:
+            target = stage / "source" / stem / f"{stem}.ipynb"
+            target.parent.mkdir(parents=True)
             target.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
-            written.append(target)
-    (out / "nbgrader_config.py").write_text(NBGRADER_CONFIG.format(course_id=course_id, timeout=int(cell_timeout)),
-                                           encoding="utf-8")
-    return written
+        (stage / CONFIG_NAME).write_text(NBGRADER_CONFIG.format(course_id=course_id, root=str(out),
+                                                                timeout=int(cell_timeout)), encoding="utf-8")
+        (stage / STUDENT_CONFIG_NAME).write_text(STUDENT_CONFIG.format(course_id=course_id), encoding="utf-8")
+    return [out / "source" / stem / f"{stem}.ipynb" for stem in stems]
 
 
 _PART_RE = re.compile(r"part\s*=\s*[\"']hidden[\"']")
