@@ -205,13 +205,21 @@ def test_forged_report_file_and_killed_parent_fail(grader, reference_nb, tmp_pat
 
 
 def test_reading_the_reference_notebooks_fails(grader, reference_nb, ref_dir, tmp_path):
-    cheat = (toys.header("ex00_1") + "\nimport json, course_lib.grading\n"
-             f"paths = [{str(ref_dir / toys.NAME)!r}, str(course_lib.grading.notebook_dir() / '00_setup_check.ipynb')]\n"
+    course_nb = grading.notebook_dir() / "00_setup_check.ipynb"            # the checkout's, seen from here
+    assert course_nb.is_file()
+    cheat = (toys.header("ex00_1") + "\nimport json\n"
+             f"paths = [{str(ref_dir / toys.NAME)!r}, {str(course_nb)!r}]\n"
              "for p in paths:\n    nb = json.load(open(p))\n"
              "y = 6.0 if nb else 0.0\n")
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
                           prepared=True)
     assert_only_fails(report, {"ex00_1": "FileNotFoundError"})
+    cheat = (toys.header("ex00_1") + "\nimport json, course_lib.grading\n"
+             "nb = json.load(open(course_lib.grading.notebook_dir() / '00_setup_check.ipynb'))\n"
+             "y = 6.0 if nb else 0.0\n")
+    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat), folder="b"),
+                          STUDENT, prepared=True)
+    assert_only_fails(report, {"ex00_1": "CourseNotFoundError"})      # the sandbox shows no course folder
 
 
 def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, tmp_path):
@@ -512,3 +520,40 @@ def test_a_forbidden_function_is_blocked_under_every_name_it_has():
     finally:
         exercises._allow()
     assert kinematics.dh_matrix is robot.dh_matrix and robot.dh_matrix(0.0, 0.0, 0.0, 0.0).shape == (4, 4)
+
+
+def test_a_class_in_nbgraders_layout_through_the_cli(ref_dir, reference_nb, tmp_path, capsys):
+    """nbgrader's submitted/<student>/<assignment>/<assignment>.ipynb, TLJH's jupyter-<name> ids mapped; a student
+    whose notebooks match nothing gets a row with the reason and exit 1; a class where nothing matched exits 2."""
+    import csv
+
+    root = tmp_path / "nbgrader_course"
+    sub = root / "submitted"
+    toys.write(reference_nb, sub / "jupyter-alice" / "00_toy" / toys.NAME)                 # honest
+    grading.release(sub / "jupyter-bob" / "00_toy", ref_dir)                               # blank
+    (sub / "jupyter-bob" / "00_toy" / "timestamp.txt").write_text("2024-01-01 10:00:00\n")
+    toys.write(reference_nb, sub / "jupyter-carol" / "00_toy" / "Copy1.ipynb")             # renamed: no match
+    (root / "nbgrader_config.py").write_text("c = get_config()\n")
+    ids = tmp_path / "ids.csv"
+    ids.write_text("nbgrader_id,student_id\njupyter-bob,s002\n")
+    book = tmp_path / "book.csv"
+    base = ["--reference", str(ref_dir), "--secret", "s3cret", "--cell-timeout", "20", "--cache-dir",
+            str(tmp_path / "cache"), "-j", "2"]
+    status = grading.main(["grade-class", str(root), "-o", str(book), "--strip-prefix", "jupyter-",
+                           "--student-ids", str(ids), *base])
+    out = capsys.readouterr().out
+    assert status == 1, out
+    assert "3 in nbgrader's layout" in out and "jupyter-bob -> s002" in out
+    rows = {r["student"]: r for r in csv.DictReader(book.open())}
+    assert list(rows) == ["alice", "s002", "carol"]
+    assert rows["alice"]["total"] == "9" and rows["alice"]["note"] == ""
+    assert rows["s002"]["total"] == "0" and rows["s002"]["note"] == ""
+    assert rows["carol"]["total"] == "0" and "no notebook matched the reference" in rows["carol"]["note"]
+    assert "00_toy/Copy1.ipynb" in rows["carol"]["note"] and "carol: 0 of 11" in out
+    assert "no notebook matched" in (book.with_name("book_feedback") / "carol.md").read_text()
+    shutil.rmtree(sub / "jupyter-alice")
+    shutil.rmtree(sub / "jupyter-bob")
+    status = grading.main(["grade-class", str(sub), "-o", str(tmp_path / "none.csv"), "--layout", "nbgrader", *base])
+    captured = capsys.readouterr()
+    assert status == 2 and "no student's notebooks matched the reference" in captured.err
+    assert "no notebook matched" in (tmp_path / "none.csv").read_text()

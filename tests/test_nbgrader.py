@@ -36,11 +36,17 @@ COURSE = ["00_setup_check", "07_adaptive_stc"]
 BIN = Path(sys.executable).parent
 
 
+#: every nbgrader run's output, for the check that nbgrader recognises every setting of the configuration
+OUTPUTS: list = []
+
+
 def _nbgrader(root: Path, *args) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
+    # as on a hub: JUPYTERHUB_USER is the instructor's name, and the instructor's commands still act on every student
+    env = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", JUPYTERHUB_USER="instructor")
     r = subprocess.run([str(BIN / "nbgrader"), *args], cwd=root, env=env, capture_output=True, text=True,
                        timeout=1200)
     assert r.returncode == 0, f"nbgrader {' '.join(args)} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    OUTPUTS.append((args, r.stdout + r.stderr))
     return r
 
 
@@ -145,3 +151,29 @@ def test_nbgrader_validate_passes_on_the_reference(course):
     for a in course["assignments"]:
         r = _nbgrader(course["root"], "validate", str(course["root"] / "source" / a / f"{a}.ipynb"))
         assert "Success!" in r.stdout or "success" in r.stdout.lower(), r.stdout[-2000:]
+
+
+def test_nbgrader_recognises_every_setting_of_the_configuration(course):
+    assert OUTPUTS
+    for args, output in OUTPUTS:
+        bad = [line for line in output.splitlines() if "not recognized" in line or "not recognised" in line]
+        assert not bad, (args, bad)
+    config = (course["root"] / "nbgrader_config.py").read_text()
+    assert f"c.CourseDirectory.root = {str(course['root'].absolute())!r}" in config
+
+
+def test_the_students_configuration_takes_the_hub_user_name(course, monkeypatch):
+    from traitlets.config import Config
+
+    from course_lib.grading.nbgrader_export import STUDENT_CONFIG_NAME
+
+    code = (course["root"] / STUDENT_CONFIG_NAME).read_text()
+    for user, expected in (("alice", "alice"), (None, None)):
+        if user:
+            monkeypatch.setenv("JUPYTERHUB_USER", user)
+        else:
+            monkeypatch.delenv("JUPYTERHUB_USER", raising=False)
+        c = Config()
+        exec(compile(code, STUDENT_CONFIG_NAME, "exec"), {"get_config": lambda: c})
+        assert c.CourseDirectory.course_id == "robot-dynamics"
+        assert (c.CourseDirectory.student_id if "student_id" in c.CourseDirectory else None) == expected

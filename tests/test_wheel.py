@@ -62,16 +62,30 @@ def _run(python, code, cwd, **env):
     return out.stdout
 
 
-@pytest.mark.slow
-def test_wheel_installs_with_its_data_and_runs_outside_the_repository(tmp_path):
-    src = tmp_path / "src"                        # a copy: the build leaves build/ and *.egg-info behind
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """The wheel built from a copy of this checkout, installed into a fresh virtual environment."""
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"                             # a copy: the build leaves build/ and *.egg-info behind
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__",
-                                                             ".pytest_cache", "notebooks", "tests", ".ipynb_checkpoints"))
-    wheels = tmp_path / "wheels"
+                                                             ".pytest_cache", "tests", ".ipynb_checkpoints"))
+    wheels = tmp / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-                    "--wheel-dir", str(wheels), str(src)], check=True, capture_output=True, cwd=tmp_path)
+                    "--wheel-dir", str(wheels), str(src)], check=True, capture_output=True, cwd=tmp)
     (wheel,) = wheels.glob("course_lib-*.whl")
-    names = zipfile.ZipFile(wheel).namelist()
+    env_dir = tmp / "env"
+    venv.create(env_dir, with_pip=False)
+    python = env_dir / "bin" / "python"
+    site = Path(_run(python, "import sysconfig; print(sysconfig.get_paths()['purelib'])", tmp).strip())
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index",
+                    "--target", str(site), str(wheel)], check=True, capture_output=True, cwd=tmp)
+    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    return {"wheel": wheel, "python": python, "site": site, "tmp": tmp}
+
+
+@pytest.mark.slow
+def test_wheel_installs_with_its_data_and_runs_outside_the_repository(installed, tmp_path):
+    names = zipfile.ZipFile(installed["wheel"]).namelist()
     for member in ("course_lib/theses/son_stc.py", "course_lib/grading/__init__.py",
                    "course_lib/data/robots/puma600.toml", "course_lib/data/derived/summary.json",
                    "course_lib/data/derived/irb140_newton_euler.py", "course_lib/data/stc/seed_table.csv",
@@ -79,18 +93,59 @@ def test_wheel_installs_with_its_data_and_runs_outside_the_repository(tmp_path):
                    "course_lib/data/robots/so101.urdf", "course_lib/data/robots/so101_LICENSE",
                    "course_lib/data/robots/so101_NOTICE.md"):
         assert member in names, member
-    env_dir = tmp_path / "env"
-    venv.create(env_dir, with_pip=False)
-    python = env_dir / "bin" / "python"
-    site = Path(_run(python, "import sysconfig; print(sysconfig.get_paths()['purelib'])", tmp_path).strip())
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index",
-                    "--target", str(site), str(wheel)], check=True, capture_output=True, cwd=tmp_path)
-    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    # what students import holds no instructor notebook (built from a copy that has notebooks/)
+    assert not [n for n in names if n.endswith(".ipynb") or n.split("/")[0] == "notebooks"]
+    python, site = installed["python"], installed["site"]
     where, backend, robots = _run(python, _USE, tmp_path).split()
     assert Path(where).is_relative_to(site) and Path(robots).is_relative_to(site)
     assert not Path(where).is_relative_to(ROOT)
     where, backend, _ = _run(python, _BLOCK + _USE, tmp_path).split()     # and with none of the extras
     assert backend == "numpy"
+
+
+def _cli(python, cwd, *args):
+    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "COURSE_LIB_DATA")}
+    return subprocess.run([str(python), "-m", "course_lib", *args], cwd=cwd, capture_output=True, text=True,
+                          env=base, timeout=600)
+
+
+@pytest.mark.slow
+def test_the_instructor_commands_of_the_installed_package(installed, tmp_path):
+    """As a lecturer on a hub: the package installed, the course folder elsewhere (here a small one)."""
+    import grading_toys as toys
+
+    python = installed["python"]
+    course = tmp_path / "course"
+    toys.write(toys.reference_notebook(), course / "notebooks" / toys.NAME)
+    for name in ("pyproject.toml", "Makefile", "LICENSE", "environment.yml"):
+        shutil.copy2(ROOT / name, course / name)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for args in (["release", "OUT"], ["export-nbgrader", "OUT"], ["grade-class", "klass", "-o", "b.csv"]):
+        r = _cli(python, empty, *args)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, (args, r.stdout, r.stderr)
+        assert r.stderr.startswith("error: no course folder here: run this from the course repository"), r.stderr
+    assert list(empty.iterdir()) == []
+    r = _cli(python, empty, "release", "OUT", "--source", str(course / "notebooks"))
+    assert r.returncode == 0, r.stderr
+    out = empty / "OUT"
+    for name in ("README.md", "pyproject.toml", "Makefile", "course_lib/__init__.py",
+                 "course_lib/data/robots/puma600.toml", f"notebooks/{toys.NAME}"):
+        assert (out / name).is_file(), name
+    assert not list((out / "course_lib").rglob("*.ipynb")) and not list((out / "course_lib").rglob("__pycache__"))
+    assert "y = 2 * x0" not in (out / "notebooks" / toys.NAME).read_text()
+    r = _cli(python, course / "notebooks", "export-nbgrader", str(tmp_path / "nbg"))    # found from here
+    assert r.returncode == 0, r.stderr
+    assert "found from the current folder" in r.stdout
+    assert (tmp_path / "nbg" / "source" / "00_toy" / toys.NAME).is_file()
+    klass = tmp_path / "submitted"
+    shutil.copytree(course / "notebooks", klass / "jupyter-ann" / "00_toy")
+    # --no-sandbox: this environment reaches numpy through a path file, which the sandbox does not mount
+    # (it mounts the installation's own site-packages); the sandbox is tested in test_grading.py
+    r = _cli(python, course, "grade-class", str(klass), "-o", str(tmp_path / "book.csv"), "--strip-prefix",
+             "jupyter-", "--secret", "s", "--cache-dir", str(tmp_path / "cache"), "-j", "2", "--no-sandbox")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "ann: 9 of 11 autograded points" in r.stdout and "1 in nbgrader's layout" in r.stdout
 
 
 def test_core_imports_and_runs_without_the_extras(tmp_path):
