@@ -19,11 +19,10 @@ warm
     Compile the numba kernels once into their on-disk cache (``make`` runs it after installing), so
     that a fresh kernel's first dynamics call takes milliseconds, not seconds.
 
-release DIR
-    Write the student release of the notebooks into DIR (:mod:`course_lib.grading`).
-grade DIR
-    Grade the student notebooks in DIR with nbval; a table of pass or fail per notebook and exercise,
-    exit status 0 only when all passed.
+release DIR, grade DIR, grade-class CLASSDIR, export-nbgrader OUT
+    The instructor's commands (:mod:`course_lib.grading`): they read the instructor notebooks of the
+    course folder, given by ``--source``/``--reference`` or found from the current folder
+    (:func:`course_lib.grading.course.course_folder`, docs/grading.md), and exit 2 when there is none.
 
 Each command is a function ``_cmd_<name>(args)`` registered in :func:`build_parser`.  Errors print one
 line ``error: ...`` on stderr and exit with status 2.
