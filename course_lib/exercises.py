@@ -70,6 +70,8 @@ __all__ = [
     "forbidden_names",
     "NOT_ALLOWED_GROUPS",
     "NotAllowedError",
+    "NOT_ATTEMPTED",
+    "RUN_PAST_TAG",
     "strip_solution",
     "strip_answer",
 ]
@@ -92,6 +94,13 @@ END_SOLUTION = "# END SOLUTION"
 MD_BEGIN_SOLUTION = "<!-- BEGIN SOLUTION -->"
 MD_END_SOLUTION = "<!-- END SOLUTION -->"
 MD_ANSWER_STUB = "_Write your answer here._"
+#: What the stub of an unsolved exercise, and its self-check, say (the grader's reason quotes it).
+NOT_ATTEMPTED = "not attempted yet"
+#: The cell tag that lets Run All go past a cell that raises: JupyterLab sends such a cell with
+#: ``stop_on_error=False`` (the kernel keeps the cells queued after it), nbclient records the error and
+#: goes on, and nbval does not fail on the error (it still compares a check cell's stored output, so an
+#: unsolved exercise still fails there).  The release puts it on every exercise and check cell.
+RUN_PAST_TAG = "raises-exception"
 
 _KEY_PREFIX = "ck2:"
 _KEY_ITERATIONS = 600_000
@@ -189,7 +198,9 @@ def strip_solution(source: str) -> str:
     """Return the student version of an exercise cell's source.
 
     The lines between ``# BEGIN SOLUTION`` and ``# END SOLUTION`` are replaced by one
-    ``raise NotImplementedError(...)`` line, indented like the ``# BEGIN SOLUTION`` line.
+    ``raise NotImplementedError(...)`` line, indented like the ``# BEGIN SOLUTION`` line, whose message
+    says the exercise is not attempted yet.  (The release tags the exercise and check cells
+    ``raises-exception``, so that Run All goes past the stub: see :data:`RUN_PAST_TAG`.)
 
     Examples
     --------
@@ -199,13 +210,13 @@ def strip_solution(source: str) -> str:
     ... # END SOLUTION'''))
     # EXERCISE ex00_1: set `x` to two
     # BEGIN SOLUTION
-    raise NotImplementedError("Exercise ex00_1: write your solution here")
+    raise NotImplementedError("Exercise ex00_1: not attempted yet (write your solution here)")
     # END SOLUTION
     """
     cell = parse_exercise(source)
     lines = source.splitlines()
     indent = lines[cell.begin][: len(lines[cell.begin]) - len(lines[cell.begin].lstrip())]
-    stub = f'{indent}raise NotImplementedError("Exercise {cell.id}: write your solution here")'
+    stub = f'{indent}raise NotImplementedError("Exercise {cell.id}: {NOT_ATTEMPTED} (write your solution here)")'
     return "\n".join([*lines[: cell.begin + 1], stub, *lines[cell.end :]])
 
 
@@ -411,7 +422,8 @@ def _fail(exercise_id: str, what: str, hint: str) -> None:
 def _self_check(exercise_id: str, answer, key: str, hint: str) -> None:
     meta = _read_key(exercise_id, key)
     if answer is None:
-        _fail(exercise_id, "no answer (got None). Did the exercise cell run and assign the variable?", hint)
+        _fail(exercise_id, f"{NOT_ATTEMPTED}: no answer (got None). Did the exercise cell run and assign the "
+                           "variable?", hint)
     kind = meta["k"]
     values, got_kind = _numeric_of(exercise_id, answer)
     if kind == "bool":

@@ -1,4 +1,5 @@
-"""A small reference notebook and submissions built from it, for the grading tests (numpy only, fast)."""
+"""A small reference notebook and submissions built from it, for the grading tests (numpy only, fast), and
+a notebook run as JupyterLab's Run All runs it."""
 from __future__ import annotations
 
 import copy
@@ -86,3 +87,25 @@ def header(exercise_id) -> str:
         if src.startswith(f"# EXERCISE {exercise_id}"):
             return src.splitlines()[0]
     raise KeyError(exercise_id)
+
+
+def run_all(path, timeout: float = 600):
+    """The notebook at ``path`` executed as JupyterLab's Run All executes it, with its outputs.
+
+    nbclient with ``allow_errors=False`` stops, as Run All does, at the first error of a cell not tagged
+    ``raises-exception`` (CellExecutionError, raised to the caller); a tagged cell's error is kept in its
+    outputs and the run goes on.
+    """
+    from nbclient import NotebookClient
+
+    path = Path(path)
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=False,
+                   resources={"metadata": {"path": str(path.parent)}}).execute()
+    return nb
+
+
+def code_cells_by_role(nb) -> list:
+    """(role, cell) of every code cell: role 'exercise', 'check' or 'given'."""
+    return [(next((t for t in c.metadata.get("tags", []) if t in ("exercise", "check")), "given"), c)
+            for c in nb.cells if c.cell_type == "code"]

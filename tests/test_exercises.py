@@ -106,11 +106,46 @@ def test_parse_and_strip_solution():
     assert (cell.id, cell.task, cell.begin, cell.end) == ("ex03_2", "compute `tau` for the 2R arm", 3, 6)
     student = strip_solution(SOURCE)
     assert "2 * x" not in student
-    assert '    raise NotImplementedError("Exercise ex03_2: write your solution here")' in student.splitlines()
+    assert ('    raise NotImplementedError("Exercise ex03_2: not attempted yet (write your solution here)")'
+            in student.splitlines())
     assert student.splitlines()[-1] == "tau = f(1.0)"
     compile(student, "student", "exec")
     with pytest.raises(NotImplementedError, match="ex03_2"):
         exec(compile(student, "student", "exec"), {})
+
+
+COMPUTE = """# EXERCISE ex03_1: assign to `tau` twice x
+x = 1.5
+# BEGIN SOLUTION
+tau = 2 * x
+# END SOLUTION"""
+IMPLEMENT = """# EXERCISE ex03_2 [implement, 2 points]: write `f(v)` returning twice v
+def f(v):
+    # BEGIN SOLUTION
+    return 2 * v
+    # END SOLUTION"""
+
+
+def test_blank_stub_and_its_self_check_say_not_attempted_yet(capsys):
+    """What a blank release's exercise and check cells do, run in one namespace as Run All runs them:
+    the stub (or the check calling a stubbed function) and the self-check say "not attempted yet"; a
+    solved cell passes the same check."""
+    key1, key2 = exercises.make_key("ex03_1", 3.0), exercises.make_key("ex03_2", [2.0, 4.0])
+    check1 = f'check("ex03_1", globals().get("tau"), key="{key1}")'
+    check2 = f'check("ex03_2", f(np.array([1.0, 2.0])), key="{key2}")'
+    blank = {"check": exercises.check, "np": np}
+    with pytest.raises(NotImplementedError, match=r"^Exercise ex03_1: not attempted yet \(write your solution"):
+        exec(strip_solution(COMPUTE), blank)
+    assert blank["x"] == 1.5                     # the given line before the solution block ran
+    with pytest.raises(AssertionError, match=r"^Exercise ex03_1: not attempted yet: no answer \(got None\)"):
+        exec(check1, blank)
+    exec(strip_solution(IMPLEMENT), blank)       # defining the stubbed function does not raise ...
+    with pytest.raises(NotImplementedError, match=r"^Exercise ex03_2: not attempted yet"):
+        exec(check2, blank)                      # ... calling it in the check does
+    solved = {"check": exercises.check, "np": np}
+    for source in (COMPUTE, check1, IMPLEMENT, check2):
+        exec(source, solved)
+    assert capsys.readouterr().out == "ex03_1: correct\nex03_2: correct\n"
 
 
 @pytest.mark.parametrize(

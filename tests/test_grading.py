@@ -83,8 +83,78 @@ def test_honest_submission_passes_and_release_stub_fails(grader, reference_nb, r
     blank = grader.grade(tmp_path / "blank" / "s", STUDENT, prepared=True)
     for e in blank.exercises:
         assert e.result in ("FAIL", "manual")
-    assert "NotImplementedError" in results(blank)["ex00_1"].reason
+    for ex_id in HONEST:                                # the stub's message is the reason
+        assert "NotImplementedError" in results(blank)[ex_id].reason, results(blank)[ex_id].reason
+        assert "not attempted yet" in results(blank)[ex_id].reason, results(blank)[ex_id].reason
     assert not blank.passed and blank.points == 0
+
+
+def test_release_tags_exercise_and_check_cells_raises_exception(ref_dir, tmp_path):
+    import nbformat
+
+    nb = nbformat.read(grading.release(tmp_path / "rel", ref_dir)[0], as_version=4)
+    cells = toys.code_cells_by_role(nb)
+    assert [r for r, _ in cells].count("check") == 5
+    for role, cell in cells:
+        assert ("raises-exception" in cell.metadata.get("tags", [])) == (role != "given"), (role, cell.source)
+        if role == "check":                 # nbval compares it: an unsolved exercise fails make test there
+            assert cell.execution_count and [(o.output_type, o.text) for o in cell.outputs] == [
+                ("stream", cell.source.splitlines()[1].split()[-1] + ": correct\n")], cell
+    reference = json.loads((ref_dir / toys.NAME).read_text())          # the instructor notebook is unchanged
+    assert not any("raises-exception" in c.get("metadata", {}).get("tags", []) for c in reference["cells"])
+
+
+def test_blank_release_runs_to_the_end_as_run_all_does(ref_dir, tmp_path):
+    """nbclient with allow_errors=False stops, like JupyterLab's Run All, at the first error of a cell not
+    tagged raises-exception: the blank release runs every cell, and only its stubs and checks raise."""
+    nb = toys.run_all(grading.release(tmp_path / "rel", ref_dir)[0], timeout=60)
+    failed = {}
+    for role, cell in toys.code_cells_by_role(nb):
+        assert cell.execution_count, f"a {role} cell did not run: {cell.source}"
+        errors = [o for o in cell.outputs if o.output_type == "error"]
+        if role == "given":
+            assert not errors, cell.source
+        for o in errors:
+            assert "not attempted yet" in o.evalue, (role, o.ename, o.evalue)
+            failed.setdefault(role, []).append(cell.source.split("\n")[0 if role == "exercise" else 1])
+    assert len(failed["check"]) == 5, failed                              # every self-check says so
+    assert len(failed["exercise"]) == 4, failed                           # the top-level stubs (not f's)
+
+
+@pytest.mark.slow
+def test_nbval_fails_the_blank_release_at_its_checks_and_passes_it_solved(ref_dir, tmp_path):
+    """The student's make test (nbval --nbval-lax): an unsolved exercise fails at its check cell (its
+    output is not the stored '<id>: correct'), a tagged cell that does not raise is no failure."""
+    import subprocess
+    import sys
+
+    import nbformat
+
+    reference = nbformat.read(ref_dir / toys.NAME, as_version=4)
+    assert not any(c.get("outputs") for c in reference.cells)      # the release writes the checks' "correct"
+    blank = grading.release(tmp_path / "blank", ref_dir)[0]
+    solved_nb = nbformat.read(blank, as_version=4)
+    solutions = [c.source for c in reference.cells if "exercise" in c.metadata.get("tags", [])]
+    for cell in solved_nb.cells:
+        if "exercise" in cell.metadata.get("tags", []):
+            cell.source = solutions.pop(0)
+    solved = tmp_path / "solved" / toys.NAME
+    solved.parent.mkdir()
+    nbformat.write(solved_nb, solved)
+
+    def nbval(path):
+        return subprocess.run([sys.executable, "-m", "pytest", "-o", "addopts=", "-p", "no:cacheprovider", "-q",
+                               "-rf", "--nbval-lax", "--nbval-current-env", str(path)],
+                              cwd=path.parent, capture_output=True, text=True, timeout=300)
+
+    run = nbval(blank)
+    assert run.returncode == 1, run.stdout[-3000:]
+    failed = [ln for ln in run.stdout.splitlines() if ln.startswith("FAILED")]
+    code = [c for c in nbformat.read(blank, as_version=4).cells if c.cell_type == "code"]   # nbval counts these
+    checks = [k for k, c in enumerate(code) if "check" in c.metadata.get("tags", [])]
+    assert sorted(int(ln.split("::Cell ")[1].split()[0]) for ln in failed) == checks, run.stdout[-3000:]
+    run = nbval(solved)
+    assert run.returncode == 0, run.stdout[-3000:]
 
 
 def test_release_has_no_solutions_hidden_checks_or_rubric(ref_dir, tmp_path):

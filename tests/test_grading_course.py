@@ -83,7 +83,37 @@ def test_blank_release_fails_every_exercise(grader, tmp_path):
     report = grader.grade(tmp_path / "blank", "blank", prepared=True)
     passed = [f"{e.notebook} {e.id}" for e in report.exercises if e.result == "pass"]
     assert not passed, report.table()
+    unsaid = [f"{e.notebook} {e.id}" for e in report.exercises if e.result != "manual" and "not attempted yet" not in e.reason]
+    assert not unsaid, report.table()                  # the reason is the stub's "not attempted yet"
     assert not any(nb.error for nb in report.notebooks), report.table()
+
+
+#: Blank notebooks run as Run All runs them: viewers, sliders and plots after every unsolved exercise.
+RUN_ALL = ("01_dh_frames.ipynb", "09_your_robot.ipynb")
+
+
+def test_blank_release_runs_all_to_the_end(tmp_path):
+    """Run All in the blank release goes past every unsolved stub: every code cell runs, only exercise and
+    check cells raise, and each says "not attempted yet"."""
+    import grading_toys as toys
+
+    names = _only(RUN_ALL)
+    if not names:
+        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out " + ", ".join(RUN_ALL))
+    grading.release(tmp_path, NB_DIR)
+    for name in names:
+        nb = toys.run_all(tmp_path / name, timeout=600)
+        checks_failed = set()
+        for role, cell in toys.code_cells_by_role(nb):
+            assert cell.execution_count, f"{name}: a {role} cell did not run:\n{cell.source[:300]}"
+            for out in cell.outputs:
+                if out.output_type == "error":
+                    assert role != "given", f"{name}: a given cell raised {out.ename}: {out.evalue}"
+                    assert "not attempted yet" in out.evalue, f"{name}: {role} {out.ename}: {out.evalue}"
+                    if role == "check":
+                        checks_failed.add(cell.source.splitlines()[1].split()[-1])      # "# CHECK <id>"
+        autograded = {e.id for e in read_reference(NB_DIR / name).exercises.values() if not e.manual}
+        assert checks_failed == autograded, (name, checks_failed)
 
 
 def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_path):

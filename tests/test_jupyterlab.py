@@ -170,7 +170,8 @@ def _open(page, lab: Lab, name: str, kernel: bool = True) -> None:
         page.wait_for_selector("text=/Python 3.*\\| Idle/", timeout=120_000)
 
 
-def _run_all(page) -> None:
+def _run_all(page, tracebacks: bool = False) -> None:
+    """Run All and wait until every code cell has run; no output shows a traceback unless ``tracebacks``."""
     page.locator(".lm-MenuBar-item", has_text=re.compile(r"^Run$")).first.click()
     page.locator(".lm-Menu-itemLabel", has_text=re.compile(r"^Run All Cells$")).first.click()
     try:
@@ -187,6 +188,8 @@ def _run_all(page) -> None:
             (c.querySelector('.jp-InputPrompt') || {}).textContent + ' | ' +
             (c.querySelector('.jp-OutputArea') || {innerText: ''}).innerText.slice(0, 200).replace(/\\n/g, ' '))""")
         raise AssertionError("Run All did not finish; cells:\n" + "\n".join(state)) from None
+    if tracebacks:
+        return
     errors = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']",
                           has_text="Traceback")
     assert errors.count() == 0, errors.first.inner_text()[:2000]
@@ -293,6 +296,36 @@ def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_fo
         assert page.locator(".course-lib-viewer[data-live='1']").count() == 0   # dead pages stay hidden
         shot = _rgb(_viewer(page, "irb140", 0).screenshot())
         assert _arm_pixels(shot).sum() > 300, "the IRB 140 snapshot shows no arm"
+    finally:
+        browser.close()
+        lab.close()
+
+
+def test_blank_release_of_notebook_01_runs_all_past_its_unsolved_exercises(playwright_api, tmp_path):
+    """The student release of notebook 01, left blank: Run All goes past every unsolved exercise (its
+    cells are tagged raises-exception), each check says "not attempted yet", and the viewers after them
+    still connect."""
+    from course_lib import grading
+    from course_lib.grading.notebook import read_reference
+
+    p, exe = playwright_api
+    grading.release(tmp_path, NOTEBOOK.parent)
+    lab = Lab(tmp_path, {"COURSE_LIB_VIEWER_PROXY": "direct"})
+    browser = _browser(p, exe)
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        _open(page, lab, NOTEBOOK.name)
+        _run_all(page, tracebacks=True)
+        _wait_live(page, "puma", 2)        # drawn after ex01_1, the first unsolved exercise
+        _wait_live(page, "irb140", 1)
+        errors = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']",
+                              has_text="Traceback")
+        texts = [errors.nth(k).inner_text() for k in range(errors.count())]
+        said = sorted(set(re.findall(r"Exercise (ex01_\d+): not attempted yet", "\n".join(texts))))
+        print(f"\n{len(texts)} tracebacks, all 'not attempted yet': {said}")
+        assert all("not attempted yet" in t for t in texts), texts
+        autograded = sorted(e.id for e in read_reference(NOTEBOOK).exercises.values() if not e.manual)
+        assert said == autograded
     finally:
         browser.close()
         lab.close()

@@ -137,6 +137,15 @@ def test_no_outputs_except_check_lines(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_no_raises_exception_tag(path):
+    """Only the student release tags cells raises-exception: in the instructor notebooks (make test, the
+    graders' trusted runs) every error stops the run."""
+    _, nb = _read(path)
+    tagged = [k for k, c in enumerate(nb.cells) if "raises-exception" in c.metadata.get("tags", [])]
+    assert not tagged, f"{path.name} cells {tagged}: the tag raises-exception belongs to the release only"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
 def test_exercise_format(path):
     _, nb = _read(path)
     number = NAME_RE.fullmatch(path.name)["number"] if NAME_RE.fullmatch(path.name) else None

@@ -62,11 +62,16 @@ never the answer), or check every notebook at once:
 make test
 ```
 
-`make test` fails until every exercise is solved: an unsolved exercise raises `NotImplementedError` in
-its check. To hand in, submit the `notebooks/` folder (or a zip of it) as your instructor says; only
-your exercise cells and written answers are graded, in a fresh kernel, against the instructor's
-notebooks. Python 3.11 or newer is needed (`sudo apt-get install python3 python3-venv make` on Debian
-and Ubuntu); see LICENSE for the licence.
+Run All goes past an exercise you have not solved yet: its exercise and check cells carry the tag
+`raises-exception`, so they show the error ("not attempted yet") and every cell after them still runs
+(keep the tag when you edit the cell; the cells after an exercise never use your answer). `make test`
+fails until every exercise is solved: the check cell of an unsolved or wrong exercise does not print
+`<id>: correct` ("Cell outputs differ").
+
+To hand in, submit the `notebooks/` folder (or a zip of it) as your instructor says; only your
+exercise cells and written answers are graded, in a fresh kernel, against the instructor's notebooks.
+Python 3.11 or newer is needed (`sudo apt-get install python3 python3-venv make` on Debian and
+Ubuntu); see LICENSE for the licence.
 """
 
 
