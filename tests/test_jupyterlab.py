@@ -16,7 +16,6 @@ Without Chromium or Playwright the test skips with a message; in CI (``CI=true``
 """
 from __future__ import annotations
 
-import io
 import json
 import os
 import re
@@ -24,28 +23,20 @@ import secrets
 import shutil
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from browser_tools import CHROMIUM, arm_pixels as _arm_pixels, chromium_path, free_port as _free_port
+from browser_tools import launch as _browser, need as _need, rgb as _rgb, settled_shot as _settled_shot
+from browser_tools import wait as _wait
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "01_dh_frames.ipynb"
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run", "--enable-unsafe-swiftshader"]
 RUN_ALL_TIMEOUT_MS = int(__import__("os").environ.get("COURSE_TEST_RUN_ALL_MS", 240_000))
 pytestmark = pytest.mark.slow
-
-
-def _need(condition: bool, message: str) -> None:
-    if condition:
-        return
-    if os.environ.get("CI", "").lower() == "true":
-        pytest.fail(message + " -- in CI the JupyterLab test must run")
-    pytest.skip(message)
 
 
 @pytest.fixture(scope="module")
@@ -55,29 +46,10 @@ def playwright_api():
     except ImportError:
         sync_playwright = None
     _need(sync_playwright is not None, "playwright is not installed (pip install -e '.[dev]')")
-    exe = CHROMIUM if Path(CHROMIUM).exists() else shutil.which("chromium")
+    exe = chromium_path()
     _need(exe is not None, f"Chromium not found at {CHROMIUM} (apt-get install -y chromium)")
     with sync_playwright() as p:
         yield p, exe
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait(predicate, timeout: float, what: str, interval: float = 0.1):
-    end = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value is not None and value is not False:
-            return value
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(interval)
 
 
 class Lab:
@@ -150,17 +122,6 @@ class Lab:
         _wait(lambda: not self.api("kernels"), 30, "the kernels to be gone")
 
 
-def _rgb(png: bytes) -> np.ndarray:
-    import matplotlib.image as mpimg
-
-    return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
-
-
-def _arm_pixels(rgb: np.ndarray) -> np.ndarray:
-    r, b = rgb[..., 0], rgb[..., 2]
-    return (r > 0.5) & (r - b > 0.25)   # orange joints, yellow centres of mass, red tool
-
-
 def _open(page, lab: Lab, name: str, kernel: bool = True) -> None:
     cells = len(json.loads((lab.folder / name).read_text())["cells"])
     page.goto(f"{lab.base}/lab/tree/{name}?token={lab.token}")
@@ -202,27 +163,10 @@ def _wait_live(page, prefix: str, count: int) -> None:
                    return v.length >= {count} && v.every(e => e.dataset.live === '1'); }}""", timeout=120_000)
 
 
-def _settled_shot(locator, timeout: float = 30.0) -> np.ndarray:
-    """A screenshot once two consecutive ones agree (the page has drawn what it received)."""
-    last = [None]
-
-    def same():
-        img = _rgb(locator.screenshot())
-        ok = last[0] is not None and img.shape == last[0].shape and np.abs(img - last[0]).max() < 0.02
-        last[0] = img
-        return img if ok else None
-
-    return _wait(same, timeout, "a viewer's picture to settle", interval=0.3)
-
-
 @pytest.fixture
 def lab_folder(tmp_path):
     shutil.copy(NOTEBOOK, tmp_path / NOTEBOOK.name)
     return tmp_path
-
-
-def _browser(p, exe):
-    return p.chromium.launch(executable_path=exe, headless=True, args=ARGS)
 
 
 def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_folder):
