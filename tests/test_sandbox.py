@@ -375,7 +375,7 @@ def test_sandboxed_kernel_dies_with_a_killed_grader(layout):
     while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not Path(f"/proc/{pid}").exists()
-    shutil.rmtree(Path(conn).parent.parent)    # the throwaway folder the killed grader left
+    shutil.rmtree(Path(conn).parent.parent.parent)    # the run folder the killed grader left
 
 
 def test_kernel_has_no_capabilities_and_not_the_graders_environment(layout, monkeypatch):

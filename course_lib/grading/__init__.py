@@ -137,6 +137,7 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
     """
     from ..exercises import make_key
     from .answers import decode
+    from .lifetime import run_folder
     from .runner import SessionConfig, fresh_workdir, run_notebook
 
     src = Path(src_dir) if src_dir else notebook_dir()
@@ -148,7 +149,7 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
         if not any(not e.manual for e in ref.exercises.values()):
             continue
         solutions = {c.exercise: c.source for c in ref.cells if c.role == "exercise"}
-        with tempfile.TemporaryDirectory(prefix="course-keys-") as tmp:
+        with tempfile.TemporaryDirectory(prefix="course-keys-", dir=run_folder()) as tmp:
             run = run_notebook(ref, solutions, fresh_workdir(tmp),
                                SessionConfig(sandbox=sandbox, cell_timeout=600, notebook_timeout=1800))
         problems = [run.error] if run.error else []

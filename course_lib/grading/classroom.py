@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from .grader import Grader, GradingSetupError, StudentReport
+from .lifetime import run_folder
 
 __all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students", "summary_path"]
 
@@ -209,7 +210,7 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
 
         def one(sid):
             src, sig = todo[sid]
-            with tempfile.TemporaryDirectory(prefix="course-class-") as tmp:
+            with tempfile.TemporaryDirectory(prefix="course-class-", dir=run_folder()) as tmp:
                 folder = src
                 if src.is_symlink():
                     raise ValueError(f"{src.name} is a symbolic link, not a student's folder")

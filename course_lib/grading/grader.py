@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import answers as _answers
+from .lifetime import run_folder, supervised
 from .notebook import NotebookError, Reference, read_reference, read_submission, static_scan
 from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
 
@@ -250,8 +251,8 @@ def warm_numba_cache(cache_dir: Path) -> str | None:
     if stamp.exists():
         return None
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))       # the course's own `warm` command, into this cache
-    r = subprocess.run([sys.executable, "-m", "course_lib", "warm"], env=env, capture_output=True, text=True,
-                       timeout=600)
+    r = subprocess.run(supervised([sys.executable, "-m", "course_lib", "warm"]), env=env, capture_output=True,
+                       text=True, timeout=600)
     if r.returncode != 0:
         return "could not warm the numba cache: " + (r.stderr.strip().splitlines() or ["?"])[-1][:200]
     stamp.write_text("ok\n")
@@ -264,6 +265,10 @@ class Grader:
     def __init__(self, reference_dir, *, only=None, secret: str | None = None, sandbox: bool = True,
                  cell_timeout: float = 120.0, notebook_timeout: float = 600.0, memory_limit: int = 4 * 2**30,
                  cache_dir=None, jobs: int | None = None, session_factory=None, interrupt_grace: float = 5.0):
+        try:
+            run_folder()        # this run's temporary folder; removes those of killed runs
+        except RuntimeError as exc:
+            raise GradingSetupError(str(exc)) from None
         self.references = load_references(reference_dir, only)
         self.warnings: list = []
         if secret is None:
@@ -404,7 +409,7 @@ class Grader:
         config = SessionConfig(**{**vars(self.config), "sandbox": False,
                                   "notebook_timeout": max(self.config.notebook_timeout, 1800.0),
                                   "cell_timeout": max(self.config.cell_timeout, 600.0)})
-        with tempfile.TemporaryDirectory(prefix="course-ref-") as tmp:
+        with tempfile.TemporaryDirectory(prefix="course-ref-", dir=run_folder()) as tmp:
             wd = fresh_workdir(tmp)
             run = run_notebook(ref, solutions, wd, config, seeds=seeds, session_factory=self.session_factory)
         problems = []
@@ -475,7 +480,7 @@ class Grader:
             res.notes.append(f"unknown exercise ids in your notebook (ignored): {', '.join(sorted(set(sub.unknown_ids)))}")
         seeds = {i: [s] for i, s in self._answer_seeds(ref, student, answers).items()}
         auto_answers = {i: s for i, s in answers.items() if not ref.exercises[i].manual}
-        with tempfile.TemporaryDirectory(prefix="course-grade-") as tmp:
+        with tempfile.TemporaryDirectory(prefix="course-grade-", dir=run_folder()) as tmp:
             wd = fresh_workdir(tmp, student_dir)
             run = run_notebook(ref, auto_answers, wd, self.config, seeds=seeds,
                                session_factory=self.session_factory)

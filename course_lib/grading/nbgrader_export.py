@@ -57,10 +57,11 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
     from . import notebook_dir
     from .answers import decode
     from .grader import Grader, hidden_seed
+    from .lifetime import run_folder
 
     src = Path(src_dir) if src_dir else notebook_dir()
     out = Path(out_dir)
-    with tempfile.TemporaryDirectory(prefix="nbgrader-export-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="nbgrader-export-", dir=run_folder()) as tmp:
         grader = Grader(src, only=only, secret=secret, sandbox=False, cache_dir=cache_dir or tmp, jobs=2)
         if any(e.hidden for r in grader.references for e in r.exercises.values()):
             grader.prepare([EXPORT_STUDENT])

@@ -20,6 +20,11 @@ The memory limit is ``RLIMIT_AS`` (address space, hard limit, set before the ker
 kernel with numpy, numba and ``course_lib.dynamics_fast`` compiled reserves about 1.2 GB of it.
 Disk use in ``workdir`` and the number of processes are not limited.
 With ``sandbox=False`` everything above holds except the namespaces and the hidden filesystem.
+
+Whatever kills the grader kills the kernel and everything it started (:mod:`.lifetime`): bubblewrap's
+``--die-with-parent`` and PID namespace, or, unsandboxed, a supervisor.  The throwaway folder (the
+connection file with its key, the sockets, an unsandboxed kernel's home) is in the run's folder,
+which the next run removes if the grader was killed.
 """
 from __future__ import annotations
 
@@ -39,6 +44,8 @@ import zmq
 from jupyter_client import BlockingKernelClient
 from jupyter_client.connect import write_connection_file
 
+from .lifetime import argv, descendants, run_folder, running, supervised
+
 __all__ = ["CellResult", "KernelSession", "sandbox_status"]
 
 _OUTPUT_TYPES = ("stream", "display_data", "update_display_data", "execute_result", "error",
@@ -50,6 +57,7 @@ _PASS_ENV = ("PYTHONPATH", "LANG", "LC_ALL", "TZ", "OMP_NUM_THREADS", "OPENBLAS_
              "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 _PRIVATE_TMP = "/tmp"          # the sandbox's own tmpfs
 _TMPFS_BYTES = 2**30           # tmpfs pages are memory outside RLIMIT_AS: cap /tmp and /dev/shm
+_MAX_SOCKET_DIR = 96           # the sockets are <this folder>/s-<n>: 107 bytes at most in all
 # Runs as the first process (inside the sandbox when there is one): copy the numba cache to a
 # writable private folder, set the memory limit, then become the kernel.
 _LAUNCHER = (
@@ -150,43 +158,6 @@ def _python_binds() -> list[str]:
     return _ro_args(_python_dirs())
 
 
-def _descendants(pid: int) -> list[int]:
-    """Every live descendant of pid (Linux /proc), children before grandchildren."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc") if os.path.isdir("/proc") else ():
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    stat = f.read()
-            except OSError:
-                continue
-            ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            children.setdefault(ppid, []).append(int(entry))
-    out, todo = [], [pid]
-    while todo:
-        kids = children.get(todo.pop(0), [])
-        out += kids
-        todo += kids
-    return out
-
-
-def _running(pid: int) -> bool:
-    """pid exists and is not a zombie."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def _argv(pid: int) -> list[str]:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return f.read().decode(errors="replace").split("\0")
-    except OSError:
-        return []
-
-
 class KernelSession:
     """One kernel, started in ``workdir``; :meth:`run` executes code there with a timeout.
 
@@ -203,6 +174,9 @@ class KernelSession:
     * ``numba_cache_dir``: a warm numba cache, copied at start into the kernel's private space.
     * ``startup_timeout``, ``interrupt_grace``: seconds to wait for the first answer, and after
       a timeout's SIGINT before the kernel is killed.
+
+    The kernel dies when the thread that started it ends (``PR_SET_PDEATHSIG`` follows the thread):
+    start, use and shut down a session in one thread.
     """
 
     def __init__(self, workdir, *, sandbox: bool = True, memory_limit: int = 4 * 2**30,
@@ -285,8 +259,8 @@ class KernelSession:
         launch = [sys.executable, "-c", _LAUNCHER, str(self.memory_limit),
                   self.numba_cache_dir or "", numba_dst, conn]
         env = self._kernel_env(home, numba_dst)
-        if not self.sandbox:
-            return launch, env
+        if not self.sandbox:              # no bubblewrap to end it with the grader: the supervisor does
+            return supervised(launch), env
         ok, why = sandbox_status()
         if not ok:
             raise RuntimeError(f"KernelSession: cannot sandbox the kernel: {why} "
@@ -305,9 +279,15 @@ class KernelSession:
         if self._proc is not None:
             raise RuntimeError("KernelSession.start: the kernel is already started")
         t0 = time.monotonic()
-        self._area = tempfile.mkdtemp(prefix="kernel-")
+        self._area = tempfile.mkdtemp(prefix="kernel-", dir=run_folder())
         ipc = os.path.join(self._area, "ipc")
         os.makedirs(ipc)
+        if len(os.fsencode(ipc)) > _MAX_SOCKET_DIR:
+            shutil.rmtree(self._area, ignore_errors=True)
+            self._area = None
+            raise RuntimeError(f"KernelSession.start: the socket folder {ipc!r} is longer than "
+                               f"{_MAX_SOCKET_DIR} bytes (a Unix socket's path is at most 107): set "
+                               "TMPDIR to a shorter folder")
         conn, _ = write_connection_file(self.connection_file, transport="ipc",
                                         ip=os.path.join(ipc, "s"), key=os.urandom(32).hex().encode())
         try:
@@ -367,13 +347,14 @@ class KernelSession:
         return out
 
     def _find_kernel_pid(self) -> int:
-        """Host PID of the ipykernel process (the launched process itself without the sandbox)."""
-        if not self.sandbox or not os.path.isdir("/proc"):
+        """Host PID of the ipykernel process (below bubblewrap, or below the supervisor without it)."""
+        if not os.path.isdir("/proc"):
             return self._proc.pid
-        for pid in _descendants(self._proc.pid):
-            if _argv(pid)[1:3] == ["-m", "ipykernel_launcher"]:
+        for pid in [self._proc.pid, *descendants(self._proc.pid)]:
+            if argv(pid)[1:3] == ["-m", "ipykernel_launcher"]:
                 return pid
-        raise RuntimeError("KernelSession.start: cannot find the kernel process inside the sandbox")
+        raise RuntimeError("KernelSession.start: cannot find the kernel process below its "
+                           + ("sandbox" if self.sandbox else "supervisor"))
 
     def restart(self) -> None:
         """A fresh kernel with the same settings (the old one is killed)."""
@@ -399,7 +380,7 @@ class KernelSession:
 
     def _kill(self) -> None:
         proc = self._proc
-        victims = _descendants(proc.pid) if os.path.isdir("/proc") else []
+        victims = descendants(proc.pid) if os.path.isdir("/proc") else []
         for kill in (lambda: os.killpg(proc.pid, signal.SIGKILL), proc.kill,
                      *[functools.partial(os.kill, p, signal.SIGKILL) for p in victims]):
             try:
@@ -412,7 +393,7 @@ class KernelSession:
         except subprocess.TimeoutExpired:
             raise RuntimeError(f"KernelSession: kernel process {proc.pid} survived SIGKILL") from None
         # the processes of a PID namespace are torn down asynchronously: wait until they are gone
-        while (left := [p for p in victims if _running(p)]) and time.monotonic() < deadline:
+        while (left := [p for p in victims if running(p)]) and time.monotonic() < deadline:
             time.sleep(0.02)
         if left:
             raise RuntimeError(f"KernelSession: processes {left} of the kernel survived SIGKILL")
@@ -422,7 +403,7 @@ class KernelSession:
         rc = self._proc.returncode
         if rc is None:
             return "kernel is not running"
-        if self.sandbox and rc > 128:      # bubblewrap exits with 128 + the signal that killed its child
+        if rc > 128:      # bubblewrap and the supervisor exit with 128 + the signal that killed the kernel
             rc = 128 - rc
         if rc < 0:
             try:
