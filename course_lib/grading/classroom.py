@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
 from .grader import Grader, GradingSetupError, StudentReport
+from .lifetime import run_folder
 
 __all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students", "summary_path",
            "map_student_ids", "LAYOUTS"]
@@ -325,7 +326,7 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
                        if (layout == "nbgrader" and src.is_dir() and not src.is_symlink())
                        or (layout == "auto" and _is_nbgrader_submission(src, grader.references))]
     failed = {}
-    with tempfile.TemporaryDirectory(prefix="course-class-nbgrader-") as gathered:
+    with tempfile.TemporaryDirectory(prefix="course-class-nbgrader-", dir=run_folder()) as gathered:
         views = {}                       # a student in nbgrader's layout: the notebooks gathered flat
         for sid in nbgrader_shaped:
             if sid in todo:
@@ -343,7 +344,7 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
 
             def one(sid):
                 src, sig = todo[sid]
-                with tempfile.TemporaryDirectory(prefix="course-class-") as tmp:
+                with tempfile.TemporaryDirectory(prefix="course-class-", dir=run_folder()) as tmp:
                     if sid in views:
                         folder, others = views[sid]
                         report = grader.grade(folder, sid, prepared=True, allow_empty=True)

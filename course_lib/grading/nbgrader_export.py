@@ -92,10 +92,11 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
     from .answers import decode
     from .course import course_folder, staged_output
     from .grader import Grader, hidden_seed
+    from .lifetime import run_folder
 
     src = course_folder(src_dir).notebooks
     out = Path(out_dir).absolute()
-    with tempfile.TemporaryDirectory(prefix="nbgrader-export-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="nbgrader-export-", dir=run_folder()) as tmp:
         grader = Grader(src, only=only, secret=secret, sandbox=False, cache_dir=cache_dir or tmp, jobs=2)
         if any(e.hidden for r in grader.references for e in r.exercises.values()):
             grader.prepare([EXPORT_STUDENT])
