@@ -912,7 +912,8 @@ def load_robot(name_or_path: str | os.PathLike, **urdf_options) -> Robot:
     name_or_path : str or path
         A path to a ``.toml`` file, or the name of a file in :func:`data_dir`
         without its suffix (``"puma600"``, ``"irb140"``, ``"planar_2r"``), or a path to a
-        ``.urdf`` file, read by :func:`course_lib.urdf.from_urdf`; a name without a ``.toml`` file
+        ``.urdf`` file, read by :func:`course_lib.urdf.from_urdf` (a ``.xacro`` file is refused there with
+        the command that expands it); a name without a ``.toml`` file
         but with a ``.urdf`` one in :func:`data_dir` loads that (``load_robot("so101",
         tip="gripper_frame_link")``).
     **urdf_options
@@ -935,7 +936,7 @@ def load_robot(name_or_path: str | os.PathLike, **urdf_options) -> Robot:
     (2, 'standard', (0.0, -9.81, 0.0))
     """
     p = Path(name_or_path)
-    if p.suffix.lower() not in (".toml", ".urdf") and not p.exists():
+    if p.suffix.lower() not in (".toml", ".urdf", ".xacro") and not p.exists():
         candidate = data_dir() / f"{name_or_path}.toml"
         if not candidate.exists() and (data_dir() / f"{name_or_path}.urdf").exists():
             candidate = data_dir() / f"{name_or_path}.urdf"      # a shipped URDF by name ("so101")
@@ -944,7 +945,7 @@ def load_robot(name_or_path: str | os.PathLike, **urdf_options) -> Robot:
             raise RobotDataError(f"no robot file {name_or_path!r}: tried {p}, {candidate} and "
                                  f"{candidate.with_suffix('.urdf')}; known robots: {known}")
         p = candidate
-    if p.suffix.lower() == ".urdf":
+    if p.suffix.lower() in (".urdf", ".xacro"):          # from_urdf refuses unexpanded xacro with the command
         from .urdf import from_urdf
 
         return from_urdf(p, **urdf_options)

@@ -35,8 +35,12 @@ Denavit-Hartenberg form:
   A URDF has no gravity: the default is ``(0, 0, -9.81)`` m/s^2 in the root frame.
 
 Bad input raises :class:`~course_lib.robot.RobotDataError` naming the file, the link or joint,
-the field and the value.  Meshes, visuals and collisions are not read (no network, no mesh
-library needed).
+the field and the value.  An unexpanded xacro file (a ``.xacro`` name, or ``<xacro:...>`` elements or
+``${...}`` expressions in the text) is refused with the command that expands it (:data:`XACRO_HINT`).
+A moving link none of whose URDF links has an ``<inertial>`` is massless, which is legal but usually
+an oversight (a file written for kinematics only): :class:`MissingInertialWarning` names those links,
+and says when no link on the chain has one (then the mass matrix is zero and forward dynamics fails).
+Meshes, visuals and collisions are not read (no network, no mesh library needed).
 
 Parser: the standard library's :mod:`xml.etree.ElementTree`.  The course needs joints, origins,
 axes, limits, dynamics and inertials only, some hundred lines; ``yourdfpy`` (maintained) pulls in
@@ -62,7 +66,8 @@ import numpy as np
 from .robot import (ImplausibleRobotWarning, Link, Robot, RobotDataError, check_inertia, dh_matrix, parallel_axis, rpy_angles,
                     rpy_rotation)
 
-__all__ = ["from_urdf", "to_urdf", "PARALLEL_TOL", "DISTANCE_TOL", "DH_CHECK_TOL", "DEFAULT_GRAVITY"]
+__all__ = ["from_urdf", "to_urdf", "MissingInertialWarning", "PARALLEL_TOL", "DISTANCE_TOL", "DH_CHECK_TOL",
+           "DEFAULT_GRAVITY", "XACRO_HINT"]
 
 #: Two joint axes are parallel when the sine of the angle between them is below this.
 PARALLEL_TOL = 1e-9
@@ -78,7 +83,15 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 #: an identity stays the identity, a DH table prints 0 and not -1e-17).
 SNAP = 1e-14
 
+#: How to expand a xacro file (``{name}``: the file's name, ``{out}``: a name for the plain URDF).
+XACRO_HINT = ("expand it to plain URDF first: xacro {name} > {out} (the xacro command of ROS, or "
+              "'pip install xacro' and python -m xacro {name} > {out}), then load {out}")
+
 MOVABLE = ("revolute", "continuous", "prismatic")
+
+
+class MissingInertialWarning(ImplausibleRobotWarning):
+    """Moving links of a URDF have no ``<inertial>`` and are taken as massless; the message names them."""
 JOINT_KINDS = MOVABLE + ("fixed", "floating", "planar")
 
 
@@ -139,6 +152,7 @@ def _snap(T) -> tuple:
 @dataclass
 class _ULink:
     name: str
+    has_inertial: bool = False
     mass: float = 0.0
     inertial: np.ndarray = field(default_factory=lambda: np.eye(4))   # inertial frame in the link frame
     inertia: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
@@ -212,6 +226,7 @@ class _Reader:
         inertial = elem.find("inertial")
         if inertial is None:
             return ln
+        ln.has_inertial = True
         m = inertial.find("mass")
         if m is None:
             warnings.warn(f"URDF {self.file}, {where}: an <inertial> without <mass>: the link is taken as massless",
@@ -275,14 +290,50 @@ class _Reader:
         return j
 
 
+def _xacro_error(path, what):
+    """The error for an unexpanded xacro file: ``model.urdf.xacro`` expands to ``model.urdf``, ``arm.xacro`` to
+    ``arm.urdf``, and a file named ``arm.urdf`` to ``arm_expanded.urdf`` (not onto itself)."""
+    path = Path(path)
+    if path.name.lower().endswith(".xacro") and len(path.name) > len(".xacro"):
+        out = path.name[:-len(".xacro")]
+        out = out if out.lower().endswith(".urdf") else out + ".urdf"
+    else:
+        out = f"{path.stem}_expanded.urdf"
+    return RobotDataError(f"URDF {path}: an unexpanded xacro file ({what}), not a URDF; "
+                          + XACRO_HINT.format(name=path.name, out=out))
+
+
+def _xacro_sign(root):
+    """What shows that a parsed file is unexpanded xacro (a xacro element, a ``${...}`` value), or None."""
+    for elem in root.iter():
+        tag = elem.tag if isinstance(elem.tag, str) else ""
+        if tag.startswith("{") and "xacro" in tag[1:tag.find("}")]:
+            return f"element <xacro:{tag[tag.find('}') + 1:]}>"
+        for key, value in elem.attrib.items():
+            if "${" in value or "$(" in value:
+                return f"<{tag.rsplit('}', 1)[-1]} {key}={value!r}>, a xacro expression"
+    return None
+
+
 def _parse(path):
     reader = _Reader(path)
+    if Path(path).name.lower().endswith(".xacro"):
+        raise _xacro_error(path, "its name ends in .xacro")
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
+        try:
+            text = Path(path).read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            text = ""
+        if "unbound prefix" in str(exc) and "xacro:" in text:
+            raise _xacro_error(path, "<xacro:...> elements without their namespace") from None
         raise RobotDataError(f"URDF {path}: not valid XML: {exc}") from None
     except OSError as exc:
         raise RobotDataError(f"URDF {path}: cannot be read: {exc}") from None
+    sign = _xacro_sign(root)
+    if sign is not None:
+        raise _xacro_error(path, sign)
     if root.tag != "robot":
         reader.fail("the top element", "tag", "a URDF's top element is <robot>", root.tag)
     links, joints = {}, {}
@@ -437,6 +488,25 @@ def _lump(parts):
     return m, c, 0.5 * (J + J.T)
 
 
+def _warn_missing_inertials(path, links, body, dh_joints):
+    """:class:`MissingInertialWarning` for the moving bodies none of whose URDF links has an ``<inertial>``."""
+    members = {k: [name for name in links if body[name] == k] for k in range(1, len(dh_joints) + 1)}
+    missing = {k: names for k, names in members.items() if not any(links[n].has_inertial for n in names)}
+    if not missing:
+        return
+    listed = "; ".join(f"DH link {k} (joint '{dh_joints[k - 1].name}', URDF link(s) {names})"
+                       for k, names in missing.items())
+    if len(missing) == len(dh_joints):
+        text = (f"URDF {path}: no link on the chain has an <inertial> ({listed}): the robot is massless, its "
+                "mass matrix is zero, and forward dynamics and simulation will fail (SingularMassMatrixError); "
+                "kinematics works. Give the links <inertial> elements (mass, origin, inertia) for dynamics")
+    else:
+        text = (f"URDF {path}: {listed} {'has' if len(missing) == 1 else 'have'} no <inertial> and "
+                f"{'is' if len(missing) == 1 else 'are'} taken as massless (zero mass and inertia); add an "
+                "<inertial> if the link carries mass")
+    warnings.warn(text, MissingInertialWarning, stacklevel=3)
+
+
 def from_urdf(path: str | os.PathLike, tip: str | None = None, convention: str = "modified",
               gravity=DEFAULT_GRAVITY) -> Robot:
     """The serial chain of a URDF from its root link to ``tip`` as a :class:`~course_lib.robot.Robot`.
@@ -465,6 +535,12 @@ def from_urdf(path: str | os.PathLike, tip: str | None = None, convention: str =
     RobotDataError
         Not a URDF, a bad value, no such tip, a branching tree without ``tip``, a floating,
         planar or mimic joint on the chain; the message names file, link or joint, field, value.
+        An unexpanded xacro file: the message gives the command that expands it.
+
+    Warns
+    -----
+    MissingInertialWarning
+        Moving links without an ``<inertial>`` (taken as massless); names them.
 
     Notes
     -----
@@ -530,6 +606,7 @@ def from_urdf(path: str | os.PathLike, tip: str | None = None, convention: str =
         c = F[:3, :3].T @ (W[:3, 3] - F[:3, 3])
         parts[k].append((ln.mass, c, R @ ln.inertia @ R.T, lname))
 
+    _warn_missing_inertials(path, links, body, dh_joints)
     out = []
     for k, (j, (a, alpha, d, theta)) in enumerate(zip(dh_joints, rows), start=1):
         m, c, J = _lump([p[:3] for p in parts[k]])

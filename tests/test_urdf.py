@@ -464,3 +464,107 @@ def test_an_inertial_without_mass_warns(tmp_path):
     text = urdf_text(MIXED[:2]).replace('<mass value="1.25"/>', '', 1)
     with pytest.warns(ImplausibleRobotWarning, match=r"link 'l1': an <inertial> without <mass>"):
         U.from_urdf(write(tmp_path, text))
+
+
+# ---- links without <inertial>, and unexpanded xacro ----
+
+def _drop_inertial(text, link):
+    """The URDF text with the <inertial> of ``link`` removed."""
+    start = text.index(f'<link name="{link}">') + len(f'<link name="{link}">')
+    return text[:start] + text[text.index("</inertial>", start) + len("</inertial>"):]
+
+
+def test_a_moving_link_without_inertial_warns_with_its_name(tmp_path):
+    text = _drop_inertial(urdf_text(MIXED[:3]), "l2")
+    with pytest.warns(U.MissingInertialWarning, match=r"DH link 2 \(joint 'j2', URDF link\(s\) \['l2'\]\) has no "
+                      r"<inertial> and is taken as massless") as record:
+        robot = U.from_urdf(write(tmp_path, text))
+    ours = [str(w.message) for w in record if issubclass(w.category, U.MissingInertialWarning)]
+    assert len(ours) == 1 and "arm.urdf" in ours[0] and "'l1'" not in ours[0] and "'l3'" not in ours[0], ours
+    assert robot.links[1].mass == 0 and not np.any(robot.links[1].inertia)
+    assert robot.links[0].mass == 1.25 and robot.links[2].mass == 1.75
+    assert issubclass(U.MissingInertialWarning, ImplausibleRobotWarning)
+
+
+def test_a_urdf_without_any_inertial_warns_that_dynamics_will_fail(tmp_path):
+    text = urdf_text(MIXED[:3])
+    for link in ("l1", "l2", "l3"):
+        text = _drop_inertial(text, link)
+    with pytest.warns(U.MissingInertialWarning, match=r"no link on the chain has an <inertial>") as record:
+        robot = U.from_urdf(write(tmp_path, text))
+    msg = next(str(w.message) for w in record if issubclass(w.category, U.MissingInertialWarning))
+    for part in ("DH link 1 (joint 'j1', URDF link(s) ['l1'])", "['l2']", "['l3']", "SingularMassMatrixError",
+                 "kinematics works"):
+        assert part in msg, (part, msg)
+    # what the warning says: kinematics works, forward dynamics fails with that error
+    from course_lib.kinematics import forward_kinematics
+    from course_lib.model import SingularMassMatrixError
+    assert np.all(np.isfinite(forward_kinematics(robot, [0.1, 0.05, 0.2])))
+    with pytest.raises(SingularMassMatrixError):
+        compile(robot, backend="numpy").forward_dynamics(np.zeros(3), np.zeros(3), np.zeros(3))
+
+
+def test_frame_only_links_and_an_explicit_zero_mass_do_not_warn(tmp_path):
+    # the root has no <inertial> (mass fixed to the root is not modelled), a tool frame fixed to the last link has
+    # none (it is lumped into a link that has one), and a link whose <inertial> says mass 0 is massless on purpose
+    text = urdf_text(MIXED[:2]).replace("</robot>", '<link name="tool0"/><joint name="tool_joint" type="fixed">'
+                                        '<parent link="l2"/><child link="tool0"/><origin xyz="0 0 0.1"/></joint></robot>')
+    text = text.replace('<mass value="1.25"/><inertia ixx="0.025" ixy="0.001" ixz="-0.002" iyy="0.0375" iyz="0.0005" '
+                        'izz="0.03125"/>', '<mass value="0"/>')
+    assert '<mass value="0"/>' in text
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", U.MissingInertialWarning)
+        robot = U.from_urdf(write(tmp_path, text), tip="tool0")
+    assert robot.links[0].mass == 0 and robot.links[1].mass == 1.5
+
+
+XACRO = """<?xml version="1.0"?>
+<robot name="arm" xmlns:xacro="http://www.ros.org/wiki/xacro">
+  <xacro:property name="length" value="0.3"/>
+  <xacro:macro name="arm_link" params="name mass">
+    <link name="${name}"><inertial><mass value="${mass}"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  </xacro:macro>
+  <xacro:arm_link name="l1" mass="1.0"/>
+  <xacro:arm_link name="l2" mass="0.5"/>
+  <joint name="j1" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 ${length}"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("name, out", [("arm.urdf.xacro", "arm.urdf"), ("arm.xacro", "arm.urdf"),
+                                       ("arm.urdf", "arm_expanded.urdf")])
+def test_unexpanded_xacro_is_refused_with_the_command_that_expands_it(tmp_path, name, out):
+    path = write(tmp_path, XACRO, name)
+    for load in (U.from_urdf, load_robot):
+        with pytest.raises(RobotDataError) as exc:
+            load(path)
+        msg = str(exc.value)
+        assert name in msg and "unexpanded xacro" in msg, msg
+        assert f"xacro {name} > {out}" in msg and f"python -m xacro {name} > {out}" in msg, msg
+        assert "at least one <link>" not in msg
+    if name == "arm.urdf":                    # found by its content: the first xacro element is named
+        assert "<xacro:property>" in msg, msg
+
+
+def test_xacro_leftovers_without_xacro_elements_are_named(tmp_path):
+    text = urdf_text(MIXED[:2]).replace('xyz="0.3 0 0.1"', 'xyz="${reach} 0 0.1"')
+    msg = bad(tmp_path, text, "unexpanded xacro", "'${reach} 0 0.1'", "xacro bad.urdf > bad_expanded.urdf")
+    assert "origin" in msg
+    # the xacro prefix without its namespace declaration is not valid XML; say xacro, not only "not valid XML"
+    undeclared = XACRO.replace(' xmlns:xacro="http://www.ros.org/wiki/xacro"', "")
+    bad(tmp_path, undeclared, "unexpanded xacro", "without their namespace", "xacro bad.urdf > bad_expanded.urdf")
+
+
+def test_an_expanded_urdf_that_keeps_the_xacro_namespace_loads(tmp_path):
+    text = urdf_text(MIXED[:2]).replace("<robot ", '<robot xmlns:xacro="http://www.ros.org/wiki/xacro" ', 1)
+    robot = U.from_urdf(write(tmp_path, text))
+    assert robot.n == 2 and robot.links[1].mass == 1.5
+
+
+def test_a_xacro_file_name_is_refused_even_with_plain_content(tmp_path):
+    path = write(tmp_path, urdf_text(MIXED[:2]), "plain.urdf.xacro")
+    with pytest.raises(RobotDataError, match=r"plain\.urdf\.xacro: an unexpanded xacro file \(its name ends in \.xacro\)"
+                                             r".*xacro plain\.urdf\.xacro > plain\.urdf"):
+        load_robot(path)
