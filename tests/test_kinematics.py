@@ -138,7 +138,9 @@ def test_son_eq_2_7_as_printed_is_wrong_in_three_entries(rng):
     assert sorted(zip(*np.nonzero(bad))) == [(0, 1), (1, 0), (2, 0)]   # Yx, Xy, Xz
 
 
-def test_son_golden_poses():
+def test_course_reference_poses_from_son_eq_2_7():
+    """The course's own reference poses, computed from Son's eq 2.7 and 2.12-2.14 (his thesis prints no numeric
+    pose): P = (a2 + a3, d3, d4) at q = 0, and one general pose."""
     r = load_robot("puma600")
     T0 = forward_kinematics(r, np.zeros(6))
     np.testing.assert_allclose(T0[:3, :3], np.eye(3), atol=1e-15)

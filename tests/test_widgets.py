@@ -67,7 +67,8 @@ def test_sliders_on_the_grid_and_set_q():
     n_updates = len(panel.latencies)
     panel.set_q(np.zeros(6))
     assert len(panel.latencies) == n_updates + 1  # one redraw for six sliders
-    # Son 1993 section 1.3 golden value: P = (45.1, 12.5, 43.2) cm at q = 0
+    # the course's own reference value from Son's eq 2.7 (the thesis prints no numeric pose):
+    # P = (a2 + a3, d3, d4) = (45.1, 12.5, 43.2) cm at q = 0
     np.testing.assert_allclose(panel.position, [0.451, 0.125, 0.432], atol=1e-12)
     assert "P = (+0.4510, +0.1250, +0.4320) m" in panel.table.value
     with pytest.raises(ValueError, match=r"shape \(6,\)"):
