@@ -7,13 +7,24 @@ leaves the server running when its kernel is killed.  This launcher runs a bridg
 of its own (:class:`SceneBridge`, the same protocol as meshcat's ``ZMQWebSocketBridge``
 and meshcat's viewer page script) with these fixes:
 
-* any number of independent scenes, one per viewer (``/scene/<id>/``), instead of one
+* any number of independent scenes, one per viewer (``/<token>/scene/<id>/``), instead of one
   scene shared by every visualizer of a kernel;
-* the web server and the ZMQ socket listen on 127.0.0.1 only;
-* the ports are the ones asked for, or free ones picked by the operating system;
-* after one handshake line on stdout, ``ready zmq_url=<url> web_url=<url>``,
-  stdout and stderr go to the null device (or to ``--log``), so nothing can fill
-  a pipe;
+* private to its user: on a shared machine (a one-machine JupyterHub) every user's
+  kernel shares 127.0.0.1, and the notebook server's proxy forwards to any local port,
+  so the server itself checks a secret on every request.  Each server draws a random
+  token of :data:`TOKEN_BYTES` bytes; every page, asset and websocket URL starts with
+  ``/<token>/`` (compared with :func:`hmac.compare_digest`), anything else is answered
+  404, and nothing lists the scenes.  The token reaches the kernel in the handshake on
+  the server's stdout pipe, never on a command line (``/proc/<pid>/cmdline`` is
+  world-readable).  The ZMQ control socket is a Unix socket (``ipc://``) in a fresh
+  directory of mode 0700 (:func:`control_parent`: the user's ``XDG_RUNTIME_DIR``, else
+  Jupyter's runtime folder, else the temporary folder), removed at exit, so no other
+  user can connect to it;
+* the web server listens on 127.0.0.1 only, on the port asked for or a free one
+  picked by the operating system;
+* after one handshake line on stdout, ``ready zmq_url=<url> web_url=<url> token=<token>``,
+  stdout and stderr go to the null device (or to ``--log``, a file of mode 0600), so
+  nothing can fill a pipe;
 * it polls its parent's process id and exits as soon as the parent is gone
   (a kernel killed with SIGKILL leaves no orphan), and exits cleanly on SIGTERM.
 
@@ -28,13 +39,18 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import hmac
 import os
 import re
+import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +61,12 @@ __all__ = ["ViewerError", "ViewerServer", "SceneBridge", "SceneRecord", "start_s
 PARENT_POLL_S = 0.25
 #: Only interface the servers listen on.
 HOST = "127.0.0.1"
+#: Random bytes of a server's token (``secrets.token_urlsafe``: 43 URL-safe characters, 256 bits).
+TOKEN_BYTES = 32
+#: Name of the control socket inside its private directory.
+CONTROL_SOCKET = "control"
+#: Longest path of a Unix socket (``sun_path`` is 108 bytes with its terminating zero).
+_UNIX_PATH_MAX = 107
 
 
 def free_port(host: str = HOST) -> int:
@@ -52,6 +74,38 @@ def free_port(host: str = HOST) -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return s.getsockname()[1]
+
+
+def control_parent() -> str:
+    """The folder that gets the control socket's private directory: the first usable of the user's
+    ``XDG_RUNTIME_DIR``, Jupyter's runtime folder (``JUPYTER_RUNTIME_DIR``, default
+    ``~/.local/share/jupyter/runtime``) and the temporary folder.  Usable: a writable folder
+    short enough for a Unix socket path below it."""
+    candidates = [os.environ.get("XDG_RUNTIME_DIR", "")]
+    try:
+        from jupyter_core.paths import jupyter_runtime_dir
+
+        candidates.append(jupyter_runtime_dir())
+    except ImportError:  # jupyter_core is missing outside a Jupyter install
+        pass
+    for folder in candidates:
+        if not folder:
+            continue
+        try:
+            os.makedirs(folder, mode=0o700, exist_ok=True)
+        except OSError:
+            continue
+        room = len(os.path.join(folder, "course-lib-viewer-XXXXXXXX", CONTROL_SOCKET))
+        if os.path.isdir(folder) and os.access(folder, os.W_OK | os.X_OK) and room <= _UNIX_PATH_MAX:
+            return folder
+    return tempfile.gettempdir()
+
+
+def make_control_dir() -> str:
+    """A fresh directory of mode 0700 for the control socket (:func:`tempfile.mkdtemp`)."""
+    path = tempfile.mkdtemp(prefix="course-lib-viewer-", dir=control_parent())
+    os.chmod(path, 0o700)
+    return path
 
 
 def _parent_alive(parent_pid: int) -> bool:
@@ -71,10 +125,10 @@ SCENE_COMMANDS = ("set_transform", "set_object", "delete", "set_property", "set_
 #: A scene id: letters, digits, ``_`` and ``-``.
 SCENE_ID_RE = r"[A-Za-z0-9_-]{1,80}"
 
-#: The page of one scene, ``/scene/<id>/``.  Its websocket URL is built from the page's own full
-#: address (meshcat's ``connect()`` default, ``ws://${location.host}``, drops the path, so a page
-#: reached through a proxy prefix such as ``/user/x/proxy/PORT/`` would miss it); ``?ws=<url>``
-#: overrides it.  meshcat's "Open Controls" panel is hidden (the notebook has its own controls), and
+#: The page of one scene, ``/<token>/scene/<id>/``.  Its assets (``../../static/``) and its websocket
+#: URL are relative to the page's own full address, so they carry the token and any proxy prefix
+#: (meshcat's ``connect()`` default, ``ws://${location.host}``, drops the path, so a page reached
+#: through a proxy prefix such as ``/user/x/proxy/PORT/`` would miss it); ``?ws=<url>`` overrides it.  meshcat's "Open Controls" panel is hidden (the notebook has its own controls), and
 #: once the websocket is open the page tells the notebook output around it (``postMessage``), which
 #: then shows it instead of the snapshot.
 PAGE = """<!DOCTYPE html>
@@ -161,13 +215,23 @@ class _Scene(SceneRecord):
 class SceneBridge:
     """A web server and a ZMQ socket on 127.0.0.1 holding any number of independent scenes.
 
-    ZMQ requests (each answered with one frame): ``[command, path, data, scene]`` for the meshcat
-    commands (:data:`SCENE_COMMANDS`) -> ``ok``; ``[b"drop", scene]`` forgets a scene; ``[b"get_scene",
-    scene]`` -> the scene as a msgpack list of packed commands; ``[b"url"]`` -> the web URL.  Web:
-    ``/static/`` meshcat's viewer files, ``/scene/<id>/`` a scene's page, ``/scene/<id>/ws`` its websocket.
+    ZMQ requests on ``zmq_url`` (each answered with one frame): ``[command, path, data, scene]`` for the
+    meshcat commands (:data:`SCENE_COMMANDS`) -> ``ok``; ``[b"drop", scene]`` forgets a scene;
+    ``[b"get_scene", scene]`` -> the scene as a msgpack list of packed commands; ``[b"url"]`` -> the web
+    URL.  Web, every path under ``/<token>/``: ``static/`` meshcat's viewer files, ``scene/<id>/`` a
+    scene's page, ``scene/<id>/ws`` its websocket; a request with another first part, or none, gets 404.
+
+    Parameters
+    ----------
+    zmq_url : str
+        Where the control socket binds, e.g. ``ipc://<private dir>/control``.
+    web_port : int
+        The web server's port on 127.0.0.1.
+    token : str
+        The secret every web request starts with (at least 16 characters).
     """
 
-    def __init__(self, zmq_port: int, web_port: int):
+    def __init__(self, zmq_url: str, web_port: int, token: str):
         import warnings
 
         import tornado.ioloop
@@ -180,16 +244,33 @@ class SceneBridge:
             import meshcat
             from zmq.eventloop.zmqstream import ZMQStream
 
+        if len(token) < 16:
+            raise ValueError(f"the token must have at least 16 characters, got {len(token)}")
         bridge = self
         self.scenes: dict[str, _Scene] = {}
+        self.token = token
+        expected = token.encode()
         viewer_root = str(Path(meshcat.__file__).resolve().parent / "viewer" / "dist")
 
-        class Static(tornado.web.StaticFileHandler):
+        class Private:
+            """Every handler: 404 unless the path's first part is the token (before anything else runs)."""
+
+            def prepare(self):
+                if not hmac.compare_digest(self.path_args[0].encode(), expected):
+                    raise tornado.web.HTTPError(404)
+
+        class Static(Private, tornado.web.StaticFileHandler):
+            def get(self, _token, path, include_body=True):
+                return super().get(path, include_body)
+
+            def head(self, _token, path):
+                return super().get(path, include_body=False)
+
             def set_extra_headers(self, path):
                 self.set_header("Cache-Control", "no-store, no-cache, must-revalidate, max-age=0")
 
-        class Page(tornado.web.RequestHandler):
-            def get(self, scene):
+        class Page(Private, tornado.web.RequestHandler):
+            def get(self, _token, scene):
                 if not self.request.path.endswith("/"):  # relative URLs on the page need the slash
                     self.redirect(self.request.path + "/", permanent=False)
                     return
@@ -200,13 +281,14 @@ class SceneBridge:
                 self.set_header("Cache-Control", "no-store")
                 self.write(PAGE.format(scene=scene, scene_json=json.dumps(scene)))
 
-        class Socket(tornado.websocket.WebSocketHandler):
+        class Socket(Private, tornado.websocket.WebSocketHandler):
             def check_origin(self, origin):
                 # The page may come through the notebook server's proxy (another origin than this
-                # port's); the socket only ever sends the scene, it accepts nothing from the browser.
+                # port's); the token in the path is the check, and the socket only ever sends the
+                # scene, it accepts nothing from the browser.
                 return True
 
-            def open(self, scene):
+            def open(self, _token, scene):
                 self.scene = bridge.scenes.get(scene)
                 if self.scene is None:
                     self.close(4404, "no such scene")
@@ -222,20 +304,15 @@ class SceneBridge:
                 if getattr(self, "scene", None) is not None:
                     self.scene.sockets.discard(self)
 
-        class Index(tornado.web.RequestHandler):
-            def get(self):
-                links = "".join(f'<li><a href="scene/{s}/">{s}</a></li>' for s in sorted(bridge.scenes))
-                self.write(f"<!DOCTYPE html><title>course_lib viewers</title><ul>{links}</ul>")
-
+        # No index: nothing, with or without the token, lists the scenes (a page needs its id).
         self.app = tornado.web.Application([
-            (r"/static/(.*)", Static, {"path": viewer_root, "default_filename": "index.html"}),
-            (rf"/scene/({SCENE_ID_RE})/?", Page),
-            (rf"/scene/({SCENE_ID_RE})/ws", Socket),
-            (r"/", Index),
+            (r"/([^/]+)/static/(.+)", Static, {"path": viewer_root}),
+            (rf"/([^/]+)/scene/({SCENE_ID_RE})/?", Page),
+            (rf"/([^/]+)/scene/({SCENE_ID_RE})/ws", Socket),
         ])
         self.ioloop = tornado.ioloop.IOLoop.current()
         self.zmq_socket = zmq.Context.instance().socket(zmq.REP)
-        self.zmq_url = f"tcp://{HOST}:{zmq_port}"
+        self.zmq_url = zmq_url
         self.zmq_socket.bind(self.zmq_url)
         try:
             self.app.listen(web_port, address=HOST)
@@ -286,8 +363,8 @@ class SceneBridge:
         self.ioloop.start()
 
 
-def _make_bridge(zmq_port: int, web_port: int) -> SceneBridge:
-    return SceneBridge(zmq_port, web_port)
+def _make_bridge(zmq_url: str, web_port: int, token: str) -> SceneBridge:
+    return SceneBridge(zmq_url, web_port, token)
 
 
 #: Seconds to wait for a starting server's handshake.
@@ -315,14 +392,27 @@ class ViewerServer:
     ----------
     proc : subprocess.Popen
     zmq_url : str
-        ``tcp://127.0.0.1:<port>``, where viewers send their commands.
+        ``ipc://<private dir>/control``, where viewers send their commands (a Unix socket in a
+        directory of mode 0700).
     web_url : str
-        ``http://127.0.0.1:<port>/``; a viewer's page is ``<web_url>scene/<id>/``.
+        ``http://127.0.0.1:<port>/``, the server's root; nothing is served there.
+    token : str
+        The server's secret; a viewer's page is ``<web_url><token>/scene/<id>/`` (:meth:`scene_path`).
     """
 
     proc: subprocess.Popen
     zmq_url: str
     web_url: str
+    token: str = dataclasses.field(repr=False)
+
+    def scene_path(self, scene_id: str) -> str:
+        """The path of a scene's page below the server's root: ``<token>/scene/<id>/``."""
+        return f"{self.token}/scene/{scene_id}/"
+
+    @property
+    def control_dir(self) -> Path:
+        """The private directory of the control socket."""
+        return Path(self.zmq_url.removeprefix("ipc://")).parent
 
     @property
     def pid(self) -> int:
@@ -348,6 +438,8 @@ class ViewerServer:
         for stream in (self.proc.stdout, self.proc.stderr):
             if stream is not None:
                 stream.close()
+        # the server removes it when it exits; not when it was killed
+        shutil.rmtree(self.control_dir, ignore_errors=True)
 
 
 _SERVER: ViewerServer | None = None
@@ -362,15 +454,14 @@ def current_server() -> ViewerServer | None:
     return _SERVER if _SERVER is not None and _SERVER.alive else None
 
 
-def start_server(web_port: int | None = None, zmq_port: int | None = None,
-                 timeout: float = _SERVER_START_TIMEOUT_S) -> ViewerServer:
-    """The kernel's meshcat server, started on first use (one per kernel).
+def start_server(web_port: int | None = None, timeout: float = _SERVER_START_TIMEOUT_S) -> ViewerServer:
+    """The kernel's meshcat server, started on first use (one per kernel), with a new token.
 
     Parameters
     ----------
-    web_port, zmq_port : int, optional
-        Ports on 127.0.0.1; default ``COURSE_LIB_MESHCAT_PORT`` for the web port,
-        else free ports picked by the operating system.
+    web_port : int, optional
+        Port on 127.0.0.1; default ``COURSE_LIB_MESHCAT_PORT``, else a free port
+        picked by the operating system.
     timeout : float
         Seconds to wait for the server's handshake [s].
 
@@ -395,8 +486,7 @@ def start_server(web_port: int | None = None, zmq_port: int | None = None,
         args = [sys.executable, "-u", "-P", str(Path(__file__).resolve()), "--parent-pid", str(os.getpid())]
         if web_port:
             args += ["--web-port", str(int(web_port))]
-        if zmq_port:
-            args += ["--zmq-port", str(int(zmq_port))]
+        # the token comes back in the handshake on the stdout pipe, never on a command line
         proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
         line = _readline(proc, timeout)
@@ -408,7 +498,7 @@ def start_server(web_port: int | None = None, zmq_port: int | None = None,
             reason = line[len("error "):] if line.startswith("error ") else (line or "no answer")
             raise ViewerError(f"the meshcat server did not start: {reason}")
         fields = dict(item.split("=", 1) for item in line.split()[1:])
-        _SERVER = ViewerServer(proc=proc, zmq_url=fields["zmq_url"], web_url=fields["web_url"])
+        _SERVER = ViewerServer(proc=proc, zmq_url=fields["zmq_url"], web_url=fields["web_url"], token=fields["token"])
         note(f"meshcat server at {_SERVER.web_url} (each viewer has its own page there; nothing waits for a browser)")
         # stdout stays silent after the handshake; drain it anyway so that nothing can ever block
         threading.Thread(target=proc.stdout.read, daemon=True, name="meshcat-drain").start()
@@ -517,34 +607,37 @@ def running_connection() -> _Connection:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m course_lib.meshcat_server", description=__doc__.split("\n")[0])
     parser.add_argument("--web-port", type=int, default=0, help="web (HTTP/websocket) port; 0 = a free one")
-    parser.add_argument("--zmq-port", type=int, default=0, help="ZMQ port; 0 = a free one")
     parser.add_argument("--parent-pid", type=int, default=None,
                         help="exit when this process is gone (default: the process that started us)")
-    parser.add_argument("--log", default=None, help="append the server's output to this file instead of discarding it")
+    parser.add_argument("--log", default=None, help="append the server's output to this file (mode 0600; it holds "
+                        "the token, in the URLs logged) instead of discarding it")
     args = parser.parse_args(argv)
     parent_pid = os.getppid() if args.parent_pid is None else args.parent_pid
 
+    token = secrets.token_urlsafe(TOKEN_BYTES)
+    control_dir = None
     try:
+        control_dir = make_control_dir()
+        zmq_url = f"ipc://{os.path.join(control_dir, CONTROL_SOCKET)}"
         bridge = None
         for attempt in range(5):  # a port picked by free_port() can be taken before we bind it
-            zmq_port = args.zmq_port or free_port()
             web_port = args.web_port or free_port()
             try:
-                bridge = _make_bridge(zmq_port, web_port)
+                bridge = _make_bridge(zmq_url, web_port, token)
                 break
             except OSError as exc:  # the web port (zmq errors are not OSErrors)
                 if args.web_port or attempt == 4:
-                    raise OSError(f"cannot listen on {HOST} web port {web_port} / zmq port {zmq_port}: {exc}") from exc
-            except Exception as exc:  # zmq.ZMQError is not an OSError
-                if type(exc).__name__ != "ZMQError" or args.zmq_port or attempt == 4:
-                    raise OSError(f"cannot listen on {HOST} zmq port {zmq_port}: {exc}") from exc
+                    raise OSError(f"cannot listen on {HOST} web port {web_port}: {exc}") from exc
     except Exception as exc:  # noqa: BLE001 - reported to the parent in one line
+        if control_dir:
+            shutil.rmtree(control_dir, ignore_errors=True)
         print(f"error {type(exc).__name__}: {exc}".replace("\n", " "), flush=True)
         return 2
 
-    print(f"ready zmq_url={bridge.zmq_url} web_url={bridge.web_url}", flush=True)
+    print(f"ready zmq_url={bridge.zmq_url} web_url={bridge.web_url} token={token}", flush=True)
     # From now on nothing may reach the parent's pipe: every websocket open/close prints a line.
-    sink = os.open(args.log, os.O_WRONLY | os.O_CREAT | os.O_APPEND) if args.log else os.open(os.devnull, os.O_WRONLY)
+    sink = (os.open(args.log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600) if args.log
+            else os.open(os.devnull, os.O_WRONLY))
     os.dup2(sink, 1)
     os.dup2(sink, 2)
     os.close(sink)
@@ -564,6 +657,7 @@ def main(argv=None) -> int:
         bridge.run()
     finally:
         bridge.zmq_socket.close(linger=0)
+        shutil.rmtree(control_dir, ignore_errors=True)
     return 0
 
 

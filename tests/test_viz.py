@@ -316,11 +316,74 @@ def test_animation_frames_follow_the_result():
     controls = viewer.playback
     assert controls.play.value == 0 and not controls.play.playing and controls.slider.max == frames - 1
     np.testing.assert_allclose(viewer.q, res.q[0])
-    controls.slider.value = 15
+    controls.slider.value = 15         # as the browser's slider: the viewer and the label follow
     np.testing.assert_allclose(viewer.frames_T[6, :3, 3], pos[15]["value"], atol=1e-12)
-    assert controls.play.value == 15 and controls.label.value.startswith("t = 0.50 s")
+    assert controls.label.value.startswith("t = 0.50 s")
+    controls.goto(30)                  # from the kernel: both controls move
+    assert controls.play.value == controls.slider.value == 30 and controls.label.value.startswith("t = 1.00 s")
+    np.testing.assert_allclose(viewer.frames_T[6, :3, 3], pos[30]["value"], atol=1e-12)
     controls.speed.value = 4.0
     assert controls.play.interval / controls.play.step == pytest.approx(1000 / 30 / 4, rel=0.05)  # ms per frame
+
+
+class _PlayingBrowser:
+    """The browser side of a Playback's play and slider widgets: ``jslink`` keeps the two at one value,
+    the player steps it, and every change is sent to the kernel, which reads it a few frames later."""
+
+    def __init__(self, controls):
+        self.controls = controls
+        self.value = controls.play.value
+        self.seen = [self.value]       # every value the browser's time slider showed, in order
+        self.outbox = []               # (widget, value) sent to the kernel, not yet read there
+        for widget in (controls.play, controls.slider):
+            widget._send = self._from_kernel
+
+    def _from_kernel(self, msg, buffers=None):
+        if msg.get("method") == "update" and "value" in msg.get("state", {}):
+            self._set(msg["state"]["value"])          # jslink: the other widget follows, and tells the kernel
+
+    def _set(self, value):
+        self.value = value
+        self.seen.append(value)
+        self.outbox += [(self.controls.play, value), (self.controls.slider, value)]
+
+    def tick(self):
+        """The player's timer: one frame on."""
+        self._set(self.value + 1)
+
+    def kernel_reads_one(self):
+        widget, value = self.outbox.pop(0)
+        widget._handle_msg({"content": {"data": {"method": "update", "state": {"value": value}}}})
+
+
+def test_playing_in_the_browser_never_goes_back():
+    """The browser plays ahead of the kernel; the kernel draws each frame it hears of and never writes an
+    older index back (which jslink turned into a rewind of the player: 2 -> 4 -> 3 -> 5 s)."""
+    robot = load_robot("planar_2r")
+    viewer = viz.Viewer(robot, live=False)
+    viewer.animate(_result(robot), fps=10)
+    controls = viewer.playback
+    browser = _PlayingBrowser(controls)
+    drawn = []
+    show = viewer.show
+    viewer.show = lambda q: (drawn.append(np.array(q)), show(q))
+    for _ in range(3):                  # the kernel is three frames behind
+        browser.tick()
+    for _ in range(2 * controls.slider.max):   # a rewound browser would never get to the end
+        if browser.value >= controls.slider.max:
+            break
+        browser.tick()
+        browser.kernel_reads_one()
+        browser.kernel_reads_one()
+    for _ in range(len(browser.outbox)):
+        browser.kernel_reads_one()
+    assert browser.seen == sorted(browser.seen), f"the browser's time went back: {browser.seen}"
+    assert not browser.outbox, "the kernel's answers keep the browser busy"
+    assert browser.seen[-1] == controls.slider.max
+    assert controls.frame == controls.slider.max and controls.label.value.startswith("t = 2.00 s")
+    np.testing.assert_allclose(drawn[-1], controls.q[-1])
+    assert len(drawn) == controls.slider.max   # every frame drawn once, in order
+    np.testing.assert_allclose(drawn, controls.q[1:])
 
 
 def test_long_results_are_capped_and_bad_results_rejected():
@@ -381,7 +444,7 @@ def test_static_viewers_display_an_iframe(tmp_path, monkeypatch, server_env):
 
 
 def test_hub_sessions_are_live_through_the_proxy(monkeypatch, server_env):
-    """On a hub the page is reached through the notebook server's origin: <prefix>proxy/<port>/scene/<id>/."""
+    """On a hub the page is reached through the notebook server's origin: <prefix>proxy/<port>/<token>/scene/<id>/."""
     import importlib.util
 
     monkeypatch.delenv("COURSE_LIB_VIEWER_PROXY", raising=False)
@@ -389,13 +452,13 @@ def test_hub_sessions_are_live_through_the_proxy(monkeypatch, server_env):
     has_proxy = importlib.util.find_spec("jupyter_server_proxy") is not None
     assert viz.viewer_mode() == ("live" if has_proxy else "static")
     viewer = viz.Viewer(load_robot("planar_2r"), live=True)
-    port = viz.current_server().web_port
-    assert viewer.url == f"/user/someone/proxy/{port}/scene/{viewer.scene_id}/"
+    port, token = viz.current_server().web_port, viz.current_server().token
+    assert viewer.url == f"/user/someone/proxy/{port}/{token}/scene/{viewer.scene_id}/"
     monkeypatch.setenv("COURSE_LIB_VIEWER_PROXY", "direct")
-    assert viewer.url == f"http://127.0.0.1:{port}/scene/{viewer.scene_id}/"
+    assert viewer.url == f"http://127.0.0.1:{port}/{token}/scene/{viewer.scene_id}/"
     monkeypatch.delenv("JUPYTERHUB_SERVICE_PREFIX")
     monkeypatch.setenv("COURSE_LIB_VIEWER_PROXY", "/lab/proxy/{port}")
-    assert viewer.url == f"/lab/proxy/{port}/scene/{viewer.scene_id}/"
+    assert viewer.url == f"/lab/proxy/{port}/{token}/scene/{viewer.scene_id}/"
     monkeypatch.setenv("COURSE_LIB_VIEWER_PROXY", "/lab/proxy/")
     with pytest.raises(ValueError, match="COURSE_LIB_VIEWER_PROXY"):
         viewer.url
@@ -452,7 +515,8 @@ def test_two_viewers_share_one_server_and_never_a_scene(server_env):
     a = viz.Viewer(puma, live=True)
     b = viz.Viewer(irb, live=True)             # same name: still its own scene
     assert a.live and b.live and a.scene_id != b.scene_id
-    assert a.url != b.url and a.url.startswith("http://127.0.0.1:") and a.url.endswith(f"/scene/{a.scene_id}/")
+    server = viz.current_server()
+    assert a.url != b.url and a.url == f"http://127.0.0.1:{server.web_port}/{server.token}/scene/{a.scene_id}/"
     assert _our_servers() == [viz.current_server().pid]
     q = np.full(6, 0.3)
     b.show(q)                                   # moving b leaves a where it was
@@ -467,7 +531,7 @@ def test_two_viewers_share_one_server_and_never_a_scene(server_env):
     assert len(js) > 500_000
     a.close()                                   # a's page is gone, b's stays
     with pytest.raises(urllib.error.HTTPError, match="404"):
-        urllib.request.urlopen(a.url or f"{viz.current_server().web_url}scene/{a.scene_id}/", timeout=5)
+        urllib.request.urlopen(f"{server.web_url}{server.scene_path(a.scene_id)}", timeout=5)
     assert urllib.request.urlopen(b.url, timeout=5).status == 200
 
 
@@ -479,10 +543,11 @@ def test_browser_websocket_gets_its_scene_only(server_env):
 
     a = viz.Viewer(load_robot("puma600"), live=True, name="a")
     b = viz.Viewer(load_robot("planar_2r"), live=True, name="b")
-    base = viz.current_server().web_url.replace("http://", "ws://")
+    server = viz.current_server()
+    base = server.web_url.replace("http://", "ws://")
 
     async def first_messages(scene_id, n_after):
-        ws = await websocket_connect(f"{base}scene/{scene_id}/ws")
+        ws = await websocket_connect(f"{base}{server.scene_path(scene_id)}ws")
         got = []
         n_scene = len(_server_scene(scene_id))
         for _ in range(n_scene):
@@ -510,29 +575,182 @@ def _non_loopback_address() -> str | None:
     return None if addr.startswith("127.") else addr
 
 
+def _listening_tcp(pid: int) -> list[str]:
+    """``address:port`` of every TCP socket process ``pid`` listens on (its descriptors, /proc/net/tcp*)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[len("socket:["):-1])
+    out = []
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A" and fields[9] in inodes:       # 0A: LISTEN
+                address, port = fields[1].split(":")
+                if table == "tcp":
+                    address = ".".join(str(b) for b in reversed(bytes.fromhex(address)))
+                out.append(f"{address}:{int(port, 16)}")
+    return out
+
+
 def test_server_listens_on_localhost_only(server_env):
+    """One TCP port, the web server's, on 127.0.0.1; the control socket is no TCP port at all."""
     viewer = viz.Viewer(load_robot("planar_2r"), live=True)
     server = viz.current_server()
-    zmq_port = int(server.zmq_url.rsplit(":", 1)[1])
-    for port in (server.web_port, zmq_port):
-        with socket.create_connection(("127.0.0.1", port), timeout=2):
-            pass
-    checked = 0
-    if shutil.which("ss"):
-        out = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True, timeout=10).stdout
-        local = [line.split()[3] for line in out.splitlines() if line.split()]
-        for port in (server.web_port, zmq_port):
-            mine = [a for a in local if a.rsplit(":", 1)[1] == str(port)]
-            assert mine and all(a.startswith("127.0.0.1:") for a in mine), f"port {port} listens on {mine}"
-            checked += 1
+    assert server.zmq_url.startswith("ipc://"), server.zmq_url
+    assert _listening_tcp(server.pid) == [f"127.0.0.1:{server.web_port}"]
+    with socket.create_connection(("127.0.0.1", server.web_port), timeout=2):
+        pass
     addr = _non_loopback_address()
     if addr:
-        for port in (server.web_port, zmq_port):
-            with pytest.raises(OSError):
-                socket.create_connection((addr, port), timeout=2).close()
-            checked += 1
-    assert checked, "neither `ss` nor a non-loopback address is available to check the binding"
+        with pytest.raises(OSError):
+            socket.create_connection((addr, server.web_port), timeout=2).close()
     assert viewer.live
+
+
+# ------------------------------------------------------------------------------------------ privacy
+
+
+def _get(url: str) -> tuple[int, str]:
+    """Status and body (with the headers) of a GET, errors included."""
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            return r.status, str(r.headers) + r.read().decode("utf-8", "replace")
+    except urllib.error.HTTPError as exc:
+        return exc.code, str(exc.headers) + exc.read().decode("utf-8", "replace")
+
+
+def _wrong_tokens(token: str) -> list[str]:
+    flipped = token[:-1] + ("A" if token[-1] != "A" else "B")
+    return ["", "x", flipped, token[:-1], token + "x", token.upper() if token.upper() != token else token.lower()]
+
+
+def test_nothing_is_served_without_the_token(server_env):
+    """Another user on the machine (or through the notebook server's proxy) knows the port: without the
+    token every page, asset, websocket and index answers 404 and names no scene."""
+    import asyncio
+
+    from tornado.httpclient import HTTPClientError
+    from tornado.websocket import websocket_connect
+
+    viewer = viz.Viewer(load_robot("planar_2r"), live=True)
+    server = viz.current_server()
+    root, token, sid = server.web_url, server.token, viewer.scene_id
+    assert len(token) >= 22 and re.fullmatch(r"[A-Za-z0-9_-]+", token)   # >= 128 bits, URL-safe
+    status, body = _get(viewer.url)
+    assert status == 200 and sid in body                                    # the owner's page
+    assert _get(f"{root}{token}/static/main.min.js")[0] == 200
+    refused = [f"{root}{path}" for path in ("", "scene/", f"scene/{sid}/", f"scene/{sid}/ws", "static/main.min.js",
+                                            "static/", "index.html", f"{token}/", f"{token}/scene/",
+                                            f"{token}/static/")]
+    for wrong in _wrong_tokens(token):
+        refused += [f"{root}{wrong}/scene/{sid}/", f"{root}{wrong}/scene/{sid}", f"{root}{wrong}/static/main.min.js",
+                    f"{root}{wrong}/"]
+    for url in refused:
+        status, body = _get(url)
+        assert status == 404, f"{url} answered {status}"
+        assert sid not in body and "robot-" not in body, f"{url} names a scene: {body[:300]}"
+
+    async def socket_status(url):
+        try:
+            ws = await websocket_connect(url)
+        except HTTPClientError as exc:
+            return exc.code
+        ws.close()
+        return 101
+
+    ws_root = root.replace("http://", "ws://")
+    assert asyncio.run(socket_status(f"{ws_root}{token}/scene/{sid}/ws")) == 101
+    for wrong in _wrong_tokens(token):
+        assert asyncio.run(socket_status(f"{ws_root}{wrong}/scene/{sid}/ws")) == 404, wrong
+    assert asyncio.run(socket_status(f"{ws_root}scene/{sid}/ws")) == 404
+    assert viewer.live
+
+
+def test_the_token_is_on_no_command_line_and_new_for_every_server(server_env):
+    viewer = viz.Viewer(load_robot("planar_2r"), live=True)
+    server = viz.current_server()
+    old_url = viewer.url
+    for name in ("cmdline", "environ"):        # /proc/<pid>/cmdline is world-readable
+        assert server.token.encode() not in Path(f"/proc/{server.pid}/{name}").read_bytes(), name
+    assert server.token not in repr(server)
+    viz.stop_server()                          # as a kernel restart does
+    again = viz.Viewer(load_robot("planar_2r"), live=True)
+    fresh = viz.current_server()
+    assert fresh.token != server.token
+    # the old page's URL on the new server (the same port, should it come back there) is refused
+    status, body = _get(old_url.replace(f":{server.web_port}/", f":{fresh.web_port}/"))
+    assert status == 404 and viewer.scene_id not in body and again.scene_id not in body
+
+
+def test_the_control_socket_is_a_private_unix_socket(server_env, monkeypatch, tmp_path):
+    """The control socket lives in a fresh 0700 directory of the user's runtime folder, removed at exit."""
+    runtime = tmp_path / "runtime"
+    runtime.mkdir()
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
+    viewer = viz.Viewer(load_robot("planar_2r"), live=True)
+    server = viz.current_server()
+    folder = server.control_dir
+    assert folder.parent == runtime and server.zmq_url == f"ipc://{folder}/control"
+    info = folder.stat()
+    assert info.st_mode & 0o777 == 0o700 and info.st_uid == os.getuid(), oct(info.st_mode)
+    assert (folder / "control").is_socket()
+    assert server.zmq_url not in Path(f"/proc/{server.pid}/cmdline").read_text()
+    assert _server_scene(viewer.scene_id)       # the owner's kernel talks to it
+    viz.stop_server()
+    assert not folder.exists(), "the control socket's directory outlived its server"
+
+
+OTHER_USER = """
+import socket, sys, urllib.request, urllib.error
+path, page = sys.argv[1], sys.argv[2]
+try:
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(path)
+    print("control: connected")
+except OSError as exc:
+    print("control:", type(exc).__name__)
+try:
+    urllib.request.urlopen(page, timeout=5)
+    print("page: 200")
+except urllib.error.HTTPError as exc:
+    print("page:", exc.code)
+"""
+
+
+#: A Python that any user may run (the test's own may sit in root's home); the script needs only the stdlib.
+SYSTEM_PYTHON = "/usr/bin/python3"
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or not os.access(SYSTEM_PYTHON, os.X_OK),
+                    reason=f"needs root (to run a process as another user) and {SYSTEM_PYTHON}")
+def test_another_user_reaches_neither_the_control_socket_nor_a_page(server_env, monkeypatch):
+    """As user nobody, on the same machine: the control socket refuses the connection, and the page's
+    address without the token (all that the port gives away) answers 404."""
+    import pwd
+    import tempfile
+
+    nobody = pwd.getpwnam("nobody")
+    runtime = Path(tempfile.mkdtemp(prefix="viewer-runtime-"))
+    try:
+        runtime.chmod(0o755)                   # a runtime folder anyone may look into
+        monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
+        viewer = viz.Viewer(load_robot("planar_2r"), live=True)
+        server = viz.current_server()
+        socket_path = server.zmq_url.removeprefix("ipc://")
+        out = subprocess.run([SYSTEM_PYTHON, "-c", OTHER_USER, socket_path, f"{server.web_url}scene/{viewer.scene_id}/"],
+                             user=nobody.pw_uid, group=nobody.pw_gid, extra_groups=[], capture_output=True,
+                             text=True, timeout=60, cwd="/", env={"PATH": os.environ.get("PATH", "")})
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.split("\n")[:2] == ["control: PermissionError", "page: 404"], out.stdout
+        assert viewer.live
+    finally:
+        viz.stop_server()
+        shutil.rmtree(runtime, ignore_errors=True)
 
 
 def test_close_stops_the_server(server_env):
@@ -623,7 +841,8 @@ def test_server_survives_many_browser_connections(server_env):
     from tornado.websocket import websocket_connect
 
     viewer = viz.Viewer(load_robot("planar_2r"), live=True)
-    url = f"ws://127.0.0.1:{viz.current_server().web_port}/scene/{viewer.scene_id}/ws"
+    server = viz.current_server()
+    url = f"ws://127.0.0.1:{server.web_port}/{server.scene_path(viewer.scene_id)}ws"
 
     async def churn(n):
         for _ in range(n):
@@ -727,3 +946,27 @@ def test_live_output_keeps_a_snapshot_and_hides_the_page_until_it_connects(serve
     assert np.mean(np.abs(a - b) > 0.1) > 0.01, "the PUMA and IRB 140 snapshots look the same"
     static = viz.Viewer(load_robot("planar_2r"), live=False).html()
     assert "<iframe" not in static and "run the cell to make it live" in static
+
+
+def test_a_saved_notebook_keeps_the_snapshot_and_never_the_token(server_env):
+    """The pre-save hook writes a live viewer's output as its snapshot: the page's URL (with the server's
+    token) stays in the browser's open notebook only."""
+    import json
+
+    from course_lib.viz.saving import pre_save_hook
+
+    viewer = viz.Viewer(load_robot("puma600"), live=True, name="puma")
+    token = viz.current_server().token
+    live = viewer.display().data
+    assert token in live and "<iframe" in live
+    nb = {"metadata": {}, "cells": [{"cell_type": "code", "outputs": [
+        {"output_type": "display_data", "metadata": {}, "data": {"text/html": live, "text/plain": "<HTML>"}},
+        {"output_type": "display_data", "metadata": {}, "data": {"text/html": [live[:5000], live[5000:]]}},
+        {"output_type": "display_data", "metadata": {}, "data": {"text/html": "<iframe src='x'></iframe>"}}]}]}
+    pre_save_hook({"type": "notebook", "content": nb})
+    saved = json.dumps(nb)
+    assert token not in saved and viewer.scene_id in saved        # the snapshot box is still named
+    first, second, other = (o["data"]["text/html"] for o in nb["cells"][0]["outputs"])
+    assert first == second                                          # a string or nbformat's list of lines
+    assert "<iframe" not in first and 'src="data:image/png;base64,' in first and "run the cell to make it live" in first
+    assert other == "<iframe src='x'></iframe>"                    # not a viewer's: left alone

@@ -11,7 +11,8 @@ A *live* viewer owns one scene (``scene_id``) on the kernel's meshcat server
 (:mod:`course_lib.meshcat_server`, started on first use, bound to 127.0.0.1,
 exits with its kernel): any number of viewers in one notebook are independent,
 and each keeps showing the robot it was made for.  Its page is
-``<server>/scene/<scene_id>/``; where the browser is not on the kernel's machine
+``<server>/<token>/scene/<scene_id>/``, where the token is the server's secret (a new one for
+each server, so after a kernel restart an old page is gone); where the browser is not on the kernel's machine
 (JupyterHub, Binder: :data:`HUB_ENV_VARS`) the page is reached through the
 notebook server's own origin, ``<JUPYTERHUB_SERVICE_PREFIX>proxy/<port>/...``
 (jupyter-server-proxy), and the page opens its websocket on that same path.
@@ -59,7 +60,7 @@ from .snapshot import snapshot_png
 from .transport import Window, meshcat_module
 
 __all__ = ["Viewer", "ViewerOutput", "export_html", "play", "viewer_mode", "page_prefix", "check_result",
-           "HUB_ENV_VARS"]
+           "snapshot_only", "HUB_ENV_VARS"]
 
 #: Environment variables whose presence means the browser is not on the kernel's machine.
 HUB_ENV_VARS = ("JUPYTERHUB_SERVICE_PREFIX", "JUPYTERHUB_API_URL", "BINDER_SERVICE_HOST", "BINDER_LAUNCH_HOST",
@@ -109,6 +110,19 @@ def page_prefix(web_url: str, port: int) -> str:
     if "{port}" not in template:
         raise ValueError(f"COURSE_LIB_VIEWER_PROXY must contain '{{port}}' or be 'direct', got {template!r}")
     return template.format(port=int(port)).rstrip("/") + "/"
+
+
+#: The parts of a viewer output (:meth:`Viewer.html`) that name its live page (and so the server's token).
+_LIVE_PARTS = re.compile(r'<iframe class="course-lib-viewer-live"[^>]*></iframe>| data-live-note="[^"]*"')
+
+
+def snapshot_only(page: str) -> str:
+    """A viewer output (:meth:`Viewer.html`) without its live page: the snapshot and its note only.
+
+    What a saved notebook keeps (:func:`course_lib.viz.saving.pre_save_hook`): the page's URL holds
+    the server's token, which must not outlive the notebook in the browser.
+    """
+    return _LIVE_PARTS.sub("", page)
 
 
 def _slug(name: str) -> str:
@@ -192,13 +206,15 @@ class Viewer:
 
     @property
     def url(self) -> str | None:
-        """This viewer's live page (``http://127.0.0.1:<port>/scene/<id>/``, or the proxy path), or None."""
+        """This viewer's live page (``http://127.0.0.1:<port>/<token>/scene/<id>/``, or the proxy path
+        ``<prefix>proxy/<port>/<token>/scene/<id>/``), or None.  It holds the server's token: whoever has
+        the URL sees the scene (never drives it)."""
         if not self.live:
             return None
         server = current_server()
-        if server is None:
+        if server is None or server.pid != self._window.server_pid:
             return None
-        return page_prefix(self._window.web_url, server.web_port) + f"scene/{self.scene_id}/"
+        return page_prefix(server.web_url, server.web_port) + server.scene_path(self.scene_id)
 
     def scene_paths(self) -> list[str]:
         """Paths of every drawn object in this viewer's scene, e.g. ``/meshcat/robot/frame1/joint2``."""
@@ -333,7 +349,7 @@ class Viewer:
             " var n = box.nextElementSibling; if (n) n.innerHTML = box.dataset.liveNote; });", quote=True)
         return (box.replace(' style=', f' data-live-note="{live_note}" style=', 1)
                 + img + f' onload="{reveal}">'
-                + f'<iframe src="{html.escape(url, quote=True)}" title="3-D view of {html.escape(self.robot.name)}" '
+                + f'<iframe class="course-lib-viewer-live" src="{html.escape(url, quote=True)}" title="3-D view of {html.escape(self.robot.name)}" '
                 'style="position: absolute; left: 0; top: 0; width: 100%; height: 100%; border: none; '
                 f'visibility: hidden" onload="{reveal}"></iframe></div>' + note)
 

@@ -6,6 +6,13 @@ it (``jslink``, in the browser) shows and sets the time, and every change of the
 index redraws the viewer at that frame (:meth:`course_lib.viz.Viewer.show`).  It
 always starts paused at t = 0.
 
+The browser drives the index while it plays: a change that comes from the browser
+only redraws the viewer and the time label, and never writes the index back.  (It
+used to: the kernel, a few frames behind the playing browser, set the slider to the
+frame it had just drawn, and ``jslink`` rewound the player to it, so the time went
+backwards and a run played at a fraction of its speed.)  Only :meth:`Playback.goto`,
+called from the kernel, moves the controls.
+
 Examples
 --------
 >>> import numpy as np
@@ -95,7 +102,7 @@ class Playback:
         self.speed = w.Dropdown(options=[(f"{s:g} x", s) for s in SPEEDS], value=1.0, description="speed",
                                 style={"description_width": "initial"}, layout=w.Layout(width="130px"))
         w.jslink((self.play, "value"), (self.slider, "value"))
-        self.play.observe(self._on_frame, names="value")
+        self.play.observe(self._on_frame, names="value")      # the browser's changes: draw, never write back
         self.slider.observe(self._on_frame, names="value")
         self.speed.observe(self._on_speed, names="value")
         self.widget = w.HBox([self.play, self.slider, self.label, self.speed],
@@ -131,16 +138,22 @@ class Playback:
         self.play.interval = self._interval(speed / self.play.step)
 
     def _on_frame(self, change) -> None:
-        self.goto(int(change["new"]))
+        self._draw(int(change["new"]))
 
-    def goto(self, frame: int) -> None:
-        """Show frame ``frame`` (0 .. F-1) in the viewer and on the controls."""
+    def _draw(self, frame: int) -> None:
+        """Show frame ``frame`` in the viewer and its time on the label; the play and slider values are
+        left alone (the browser may already be further on)."""
         frame = int(np.clip(frame, 0, len(self.t) - 1))
         if frame == self.frame:
             return
         self.frame = frame
         self.viewer.show(self.q[frame])
         self.label.value = f"t = {self.t[frame] - self.t[0]:.2f} s of {self.t[-1] - self.t[0]:.2f} s"
+
+    def goto(self, frame: int) -> None:
+        """Show frame ``frame`` (0 .. F-1) in the viewer and move the controls to it (from the kernel)."""
+        frame = int(np.clip(frame, 0, len(self.t) - 1))
+        self._draw(frame)
         if self.play.value != frame:
             self.play.value = frame
         if self.slider.value != frame:

@@ -7,7 +7,9 @@ playback controls of :mod:`course_lib.viz.playback`) give every widget output a 
 ``text/plain`` fallback (the viewer's snapshot, the frame table, a line saying "run the cell");
 :func:`pre_save_hook`, installed by ``make lab``
 (``--ContentsManager.pre_save_hook=course_lib.viz.saving.pre_save_hook``), writes the file with
-the fallback only.  The notebook open in the browser keeps its live widgets; only the file changes.
+the fallback only, and every live viewer output as its snapshot alone (:func:`strip_live_pages`:
+the live page's URL holds the viewer server's token).  The notebook open in the browser keeps its
+live widgets and pages; only the file changes.
 
 Examples
 --------
@@ -20,7 +22,7 @@ Examples
 """
 from __future__ import annotations
 
-__all__ = ["WIDGET_VIEW", "strip_widget_views", "pre_save_hook"]
+__all__ = ["WIDGET_VIEW", "strip_widget_views", "strip_live_pages", "pre_save_hook"]
 
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 #: The line left where a widget without a fallback of its own was.
@@ -49,7 +51,31 @@ def strip_widget_views(nb) -> int:
     return count
 
 
+def strip_live_pages(nb) -> int:
+    """Remove the live page (its URL, with the viewer server's token) from every viewer output of
+    notebook ``nb`` (changed in place), keeping the snapshot; returns how many outputs changed."""
+    from .display import snapshot_only
+
+    count = 0
+    for cell in nb.get("cells", []):
+        for output in cell.get("outputs", []) or []:
+            data = output.get("data") or {}
+            page = data.get("text/html")
+            if page is None:
+                continue
+            text = "".join(page) if isinstance(page, list) else page
+            if "course-lib-viewer" not in text:
+                continue
+            stripped = snapshot_only(text)
+            if stripped != text:
+                data["text/html"] = stripped
+                count += 1
+    return count
+
+
 def pre_save_hook(model, path=None, contents_manager=None, **kwargs):
-    """Jupyter server's ``ContentsManager.pre_save_hook``: notebooks are written without widget views."""
+    """Jupyter server's ``ContentsManager.pre_save_hook``: notebooks are written without widget views
+    and without live viewer pages."""
     if model.get("type") == "notebook" and isinstance(model.get("content"), dict):
         strip_widget_views(model["content"])
+        strip_live_pages(model["content"])

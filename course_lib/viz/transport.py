@@ -77,7 +77,6 @@ class Window:
         self.scene = SceneRecord()
         self.live = False
         self.local_only = False    # True: commands go to this window's own tree only, not to the server
-        self.web_url = None
         self.server_pid = None
         if live:
             self.go_live()
@@ -90,7 +89,6 @@ class Window:
             self.live = False
             return False
         self.live = True
-        self.web_url = conn.server.web_url
         self.server_pid = conn.server.pid
         return True
 
