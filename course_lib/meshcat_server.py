@@ -499,7 +499,8 @@ def start_server(web_port: int | None = None, timeout: float = _SERVER_START_TIM
             raise ViewerError(f"the meshcat server did not start: {reason}")
         fields = dict(item.split("=", 1) for item in line.split()[1:])
         _SERVER = ViewerServer(proc=proc, zmq_url=fields["zmq_url"], web_url=fields["web_url"], token=fields["token"])
-        note(f"meshcat server at {_SERVER.web_url} (each viewer has its own page there; nothing waits for a browser)")
+        note(f"meshcat server at {_SERVER.web_url} (each viewer has its own private page there; nothing waits for "
+             "a browser)")
         # stdout stays silent after the handshake; drain it anyway so that nothing can ever block
         threading.Thread(target=proc.stdout.read, daemon=True, name="meshcat-drain").start()
         return _SERVER

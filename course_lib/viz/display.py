@@ -9,7 +9,7 @@ Live and static viewing
 -----------------------
 A *live* viewer owns one scene (``scene_id``) on the kernel's meshcat server
 (:mod:`course_lib.meshcat_server`, started on first use, bound to 127.0.0.1,
-exits with its kernel): any number of viewers in one notebook are independent,
+private to its user, exits with its kernel): any number of viewers in one notebook are independent,
 and each keeps showing the robot it was made for.  Its page is
 ``<server>/<token>/scene/<scene_id>/``, where the token is the server's secret (a new one for
 each server, so after a kernel restart an old page is gone); where the browser is not on the kernel's machine
