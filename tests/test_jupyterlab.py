@@ -6,10 +6,12 @@ browser download is never used).  On a copy of notebook 01 in a temporary folder
 1. Run All; the PUMA 600 and IRB 140 viewers connect (their live page replaces the snapshot)
    and their screenshots show different arms;
 2. dragging a joint slider changes its own viewer and leaves the IRB 140's as it was;
-3. save, shut the kernel down, reload: every viewer output shows its snapshot image, and no
-   output says "Error displaying widget";
+3. save, shut the kernel down, reload: every viewer output shows its snapshot image, no
+   output says "Error displaying widget", and the saved file holds no viewer server's token;
 4. once more with the viewer reached only through the notebook server's proxy path
-   (``/proxy/<port>/scene/<id>/``, jupyter-server-proxy), as on a JupyterHub: page and websocket.
+   (``/proxy/<port>/<token>/scene/<id>/``, jupyter-server-proxy), as on a JupyterHub: page and
+   websocket; the same path without the token is refused; the run's playback controls play it
+   forwards only, to its end.
 
 Every wait is on a condition (an element state, a file on disk, a REST answer), never a sleep.
 Without Chromium or Playwright the test skips with a message; in CI (``CI=true``) it fails.
@@ -215,6 +217,37 @@ def _settled_shot(locator, timeout: float = 30.0) -> np.ndarray:
     return _wait(same, timeout, "a viewer's picture to settle", interval=0.3)
 
 
+def _plays_forwards(page) -> None:
+    """Press play on the run's controls: the browser's time slider only ever moves forwards, to the end;
+    prints the frames per second of the browser's slider and of the kernel's label (the frames drawn)."""
+    controls = page.locator(".widget-hbox:has(.widget-play)").first
+    controls.scroll_into_view_if_needed()
+    handle = controls.locator(".noUi-handle").first
+    label = controls.locator(".widget-label", has_text=re.compile(r"^t = ")).first
+    last = float(handle.get_attribute("aria-valuemax"))
+    controls.locator(".widget-play button").first.click()
+    samples = []
+
+    def sample():
+        t = time.monotonic()
+        value = float(handle.get_attribute("aria-valuenow"))
+        drawn = re.match(r"t = ([\d.]+) s", label.inner_text())
+        samples.append((t, value, float(drawn[1]) if drawn else 0.0))
+        return value >= last
+
+    _wait(sample, 240, "the run to play to its end", interval=0.05)
+    end = float(re.search(r"of ([\d.]+) s", label.inner_text())[1])
+    _wait(lambda: sample() and samples[-1][2] == end, 60, "the kernel to draw the last frame")
+    values = [v for _, v, _ in samples]
+    drawn = [d for _, _, d in samples]
+    assert drawn == sorted(drawn), "the kernel drew an earlier frame after a later one"
+    backwards = [(a, b) for a, b in zip(values, values[1:]) if b < a]
+    seconds = samples[-1][0] - samples[0][0]
+    print(f"playback: {last:g} frames in {seconds:.1f} s, {last / seconds:.1f} frames/s in the browser "
+          f"(30 asked), kernel's label at {samples[-1][2]:.2f} s; steps back {len(backwards)}")
+    assert not backwards, f"the time slider went back: {backwards[:5]}"
+
+
 @pytest.fixture
 def lab_folder(tmp_path):
     shutil.copy(NOTEBOOK, tmp_path / NOTEBOOK.name)
@@ -275,6 +308,8 @@ def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_fo
         _wait(lambda: saved.stat().st_mtime_ns != mtime and "course-lib-viewer" in saved.read_text(), 30,
               "the notebook to be saved")
         text = saved.read_text()
+        tokens = {m[1] for m in re.finditer(r"127\.0\.0\.1:\d+/([A-Za-z0-9_-]{43})/scene/", page.content())}
+        assert tokens and not any(t in text for t in tokens), "the saved notebook holds a viewer server's token"
         assert "application/vnd.jupyter.widget-view+json" not in text and '"widgets"' not in json.loads(text)["metadata"]
         lab.shut_kernels_down()
         page.reload()
@@ -314,7 +349,11 @@ def test_viewer_through_the_notebook_servers_proxy(playwright_api, lab_folder):
         _wait_live(page, "puma", 2)
         _wait_live(page, "irb140", 1)
         src = _viewer(page, "irb140", 0).locator("iframe").get_attribute("src")
-        assert src.startswith("/proxy/") and "/scene/irb140-" in src, src
+        assert re.fullmatch(r"/proxy/\d+/[A-Za-z0-9_-]{43}/scene/irb140-[0-9a-f]{12}/", src), src
+        token = src.split("/")[3]
+        for wrong in (src.replace(f"/{token}/", "/"), src.replace(token, token[::-1])):
+            answer = page.request.get(f"{lab.base}{wrong}?token={lab.token}")
+            assert answer.status == 404 and "irb140-" not in answer.text(), (wrong, answer.status)
         scene_sockets = [u for u in sockets if "/scene/" in u]
         print(f"\nviewer websockets: {scene_sockets[:3]} ...")
         assert scene_sockets and all(u.startswith(f"ws://127.0.0.1:{lab.port}/proxy/") for u in scene_sockets)
@@ -322,6 +361,7 @@ def test_viewer_through_the_notebook_servers_proxy(playwright_api, lab_folder):
         irb = _viewer(page, "irb140", 0)
         irb.scroll_into_view_if_needed()
         assert _arm_pixels(_settled_shot(irb)).sum() > 300
+        _plays_forwards(page)
     finally:
         browser.close()
         lab.close()
