@@ -160,7 +160,15 @@ def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, st
         viewer = viz.Viewer(load_robot("puma600"), live=True, q=qa)
         assert viewer.live, "the live viewer did not start"
         viewer.set_camera(*camera)
+        token = viz.current_server().token
+        assert f"/{token}/scene/{viewer.scene_id}/" in viewer.url
         a = arm_mask(screenshot(chromium, viewer.url, tmp_path / "live_a.png"))
+        # the same page with another token, or none, is refused: nothing is drawn
+        for label, url in (("wrong token", viewer.url.replace(token, token[::-1])),
+                           ("no token", viewer.url.replace(f"/{token}/", "/"))):
+            refused = int(arm_mask(screenshot(chromium, url, tmp_path / "refused.png")).sum())
+            print(f"\nlive page with {label}: {refused} warm pixels")
+            assert refused < PIXELS_DRAWN / 2, f"the live page with {label} draws the arm ({refused} warm pixels)"
         from course_lib.widgets import JointSliders
 
         panel = JointSliders(viewer.robot, viewer=viewer, q=qa)
