@@ -177,3 +177,24 @@ def test_the_students_configuration_takes_the_hub_user_name(course, monkeypatch)
         exec(compile(code, STUDENT_CONFIG_NAME, "exec"), {"get_config": lambda: c})
         assert c.CourseDirectory.course_id == "robot-dynamics"
         assert (c.CourseDirectory.student_id if "student_id" in c.CourseDirectory else None) == expected
+
+
+def test_run_all_of_the_blank_nbgrader_release_reaches_the_last_cell(course):
+    """nbgrader's student release of the toy: its solution and test cells carry ``raises-exception``,
+    so Run All (nbclient stopping at the first error not so tagged) runs every cell of a blank notebook."""
+    import nbclient
+    import nbformat
+
+    from course_lib.exercises import RUN_PAST_TAG
+
+    path = course["root"] / "release" / "00_toy" / "00_toy.ipynb"
+    nb = nbformat.read(path, as_version=4)
+    graded = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution")
+              or (c.cell_type == "code" and c.metadata.get("nbgrader", {}).get("grade"))]
+    assert graded and all(RUN_PAST_TAG in c.metadata.get("tags", []) for c in graded)
+    nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+                            resources={"metadata": {"path": str(path.parent)}}).execute()
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.get("execution_count") for c in code), "a cell did not run"
+    errors = [c for c in code if any(o.get("output_type") == "error" for o in c.outputs)]
+    assert errors and all(RUN_PAST_TAG in c.metadata.get("tags", []) for c in errors)

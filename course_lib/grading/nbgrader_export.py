@@ -88,7 +88,7 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
     ``source/<assignment>/`` and the two configurations replace their earlier versions, and the rest of
     an existing course root (``release/``, ``submitted/``, the gradebook) is kept.
     """
-    from ..exercises import make_key
+    from ..exercises import RUN_PAST_TAG, make_key
     from .answers import decode
     from .course import course_folder, staged_output
     from .grader import Grader, hidden_seed
@@ -146,6 +146,10 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
                                                 if t not in ("exercise", "check", "answer")]
                     if not cell["metadata"]["tags"]:
                         del cell["metadata"]["tags"]
+                if rc.role in ("exercise", "check"):     # Run All goes past an unsolved stub, as in the release
+                    tags = cell["metadata"].setdefault("tags", [])
+                    if RUN_PAST_TAG not in tags:
+                        tags.append(RUN_PAST_TAG)
                 cells_out.append(cell)
             nb["cells"] = cells_out
             notebooks.append((ref.path.stem, nb))
