@@ -189,8 +189,8 @@ def test_run_all_of_the_blank_nbgrader_release_reaches_the_last_cell(course):
 
     path = course["root"] / "release" / "00_toy" / "00_toy.ipynb"
     nb = nbformat.read(path, as_version=4)
-    graded = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution")
-              or (c.cell_type == "code" and c.metadata.get("nbgrader", {}).get("grade"))]
+    graded = [c for c in nb.cells if c.cell_type == "code" and (c.metadata.get("nbgrader", {}).get("solution")
+                                                                 or c.metadata.get("nbgrader", {}).get("grade"))]
     assert graded and all(RUN_PAST_TAG in c.metadata.get("tags", []) for c in graded)
     nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}}).execute()
