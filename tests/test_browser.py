@@ -50,15 +50,31 @@ def chromium():
     return _chromium()
 
 
-def screenshot(chromium, url: str, out: Path, budget_ms: int = 1000, offline: bool = False) -> np.ndarray:
-    """RGB pixels (H, W, 3) in [0, 1] of ``url`` rendered by headless Chromium."""
+def screenshot(chromium, url: str, out: Path, budget_ms: int = 1000, offline: bool = False,
+               live: bool = False) -> np.ndarray:
+    """RGB pixels (H, W, 3) in [0, 1] of ``url`` rendered by headless Chromium.
+
+    A page from a file runs on virtual time (``budget_ms`` of it, as fast as the machine draws).  A
+    live page keeps its websocket open, on which Chromium's virtual time never runs out (it hung
+    for good here), so it is shot after ``budget_ms`` of real time instead (``--timeout``).
+    """
+    timing = f"--timeout={budget_ms}" if live else f"--virtual-time-budget={budget_ms}"
     with tempfile.TemporaryDirectory() as profile:
         args = [chromium, *FLAGS, *(OFFLINE if offline else []), f"--user-data-dir={profile}",
-                f"--window-size={SIZE[0]},{SIZE[1]}", f"--virtual-time-budget={budget_ms}",
-                f"--screenshot={out}", url]
+                f"--window-size={SIZE[0]},{SIZE[1]}", timing, f"--screenshot={out}", url]
         proc = subprocess.run(args, capture_output=True, text=True, timeout=90)
     assert out.exists(), f"Chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-2000:]}"
     return mpimg.imread(out)[..., :3]
+
+
+def live_shot(chromium, url: str, out: Path) -> np.ndarray:
+    """The arm's pixels of a live page once it has drawn: shot after 2, 5, then 15 s of real time
+    (a loaded machine draws the first frame late), the first picture that shows the arm."""
+    for budget_ms in (2000, 5000, 15000):
+        mask = arm_mask(screenshot(chromium, url, out, budget_ms=budget_ms, live=True))
+        if mask.sum() > PIXELS_DRAWN:
+            break
+    return mask
 
 
 def arm_mask(rgb: np.ndarray) -> np.ndarray:
@@ -162,11 +178,12 @@ def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, st
         viewer.set_camera(*camera)
         token = viz.current_server().token
         assert f"/{token}/scene/{viewer.scene_id}/" in viewer.url
-        a = arm_mask(screenshot(chromium, viewer.url, tmp_path / "live_a.png"))
+        a = live_shot(chromium, viewer.url, tmp_path / "live_a.png")
         # the same page with another token, or none, is refused: nothing is drawn
         for label, url in (("wrong token", viewer.url.replace(token, token[::-1])),
                            ("no token", viewer.url.replace(f"/{token}/", "/"))):
-            refused = int(arm_mask(screenshot(chromium, url, tmp_path / "refused.png")).sum())
+            refused = int(arm_mask(screenshot(chromium, url, tmp_path / "refused.png", budget_ms=5000,
+                                              live=True)).sum())
             print(f"\nlive page with {label}: {refused} warm pixels")
             assert refused < PIXELS_DRAWN / 2, f"the live page with {label} draws the arm ({refused} warm pixels)"
         from course_lib.widgets import JointSliders
@@ -175,7 +192,7 @@ def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, st
         for slider, value in zip(panel.sliders, qb):  # as a student's drags would, one joint at a time
             slider.value = float(value)
         np.testing.assert_allclose(viewer.q, qb)
-        b = arm_mask(screenshot(chromium, viewer.url, tmp_path / "live_b.png"))
+        b = live_shot(chromium, viewer.url, tmp_path / "live_b.png")
         _assert_drawn_and_moved(a, b, "live viewer, a pose and then sliders moved to another")
         _close(a, static_masks["a"], "live page at the first pose")
         _close(b, static_masks["b"], "live page at the second pose")
