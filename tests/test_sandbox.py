@@ -264,12 +264,18 @@ def test_memory_limit(sandboxed, layout):
 
 
 def test_private_tmp_is_capped(layout):
-    _require_sandbox()     # tmpfs pages are memory that RLIMIT_AS does not count
-    with session(layout[0], True) as k:
-        for folder in ("/tmp", "/dev/shm"):
-            r = k.run(f"import os\nfd = os.open('{folder}/big', os.O_CREAT | os.O_WRONLY)\n"
-                      f"os.posix_fallocate(fd, 0, 2**30 + 2**20)", 30)
+    _require_sandbox()     # tmpfs and memfd pages are memory that RLIMIT_AS does not count
+    with session(layout[0], True) as k:                      # the default limit: 1 GB each, at most
+        for folder in ("/tmp", "/dev/shm"):                 # two files, each under the file size limit
+            r = k.run(f"import os\nfor name in 'ab':\n    fd = os.open('{folder}/' + name, os.O_CREAT | os.O_WRONLY)\n"
+                      f"    os.posix_fallocate(fd, 0, 600 * 2**20)", 30)
             assert (r.status, r.ename) == ("error", "OSError") and "No space left" in r.evalue, r
+        for folder in ("/", "/root", "/dev", "/etc"):      # bubblewrap's own tmpfs: read-only
+            r = k.run(f"open('{folder}/x'.replace('//', '/'), 'w')", 30)
+            assert (r.status, r.ename) == ("error", "OSError") and "Read-only file system" in r.evalue, r
+        r = k.run("import os\nos.posix_fallocate(os.memfd_create('m'), 0, 2**30 + 2**20)", 30)
+        assert (r.status, r.ename) == ("error", "OSError") and "File too large" in r.evalue, r
+        assert run_ok(k, "print(open('/dev/null', 'w').write('x'))") == "1\n"     # devices still work
 
 
 NUMBA_CELL = textwrap.dedent("""

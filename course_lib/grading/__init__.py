@@ -245,7 +245,7 @@ def _cmd_release(args) -> int:
 def _grader_kwargs(args) -> dict:
     return dict(secret=args.secret, sandbox=not args.no_sandbox, cell_timeout=args.cell_timeout,
                 notebook_timeout=args.notebook_timeout, memory_limit=int(args.memory_limit * 2**30),
-                cache_dir=args.cache_dir)
+                cache_dir=args.cache_dir, student_timeout=args.student_timeout)
 
 
 def _cmd_grade(args) -> int:
@@ -299,7 +299,12 @@ def _timeouts(p) -> None:
                         "current folder, docs/grading.md)")
     p.add_argument("--cell-timeout", type=float, default=120.0, help="seconds per cell (default 120)")
     p.add_argument("--notebook-timeout", type=float, default=600.0, help="seconds per notebook (default 600)")
-    p.add_argument("--memory-limit", type=float, default=4.0, help="GB of address space per kernel (default 4)")
+    p.add_argument("--student-timeout", type=float, default=None,
+                   help="seconds for all of one student's notebooks, after which the rest fail (default: "
+                        "4 times the reference's own runs, at least 300)")
+    p.add_argument("--memory-limit", type=float, default=4.0,
+                   help="GB of address space per kernel (default 4); /tmp, /dev/shm and any one file get a "
+                        "quarter of it, at most 1 GB")
     p.add_argument("--secret", default=None, help="instructor secret for the hidden inputs "
                                                   "(default: $COURSE_LIB_GRADING_SECRET)")
     p.add_argument("--no-sandbox", action="store_true",

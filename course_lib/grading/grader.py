@@ -35,6 +35,10 @@ __all__ = ["GradingSetupError", "NOTEBOOK_MISSING", "ExerciseResult", "NotebookR
 
 DEFAULT_SECRET = "course_lib-default-secret"
 SECRET_ENV = "COURSE_LIB_GRADING_SECRET"
+#: Without ``student_timeout``, a student's notebooks may take this many times the trusted runs of the
+#: reference notebooks (their last recorded durations), and never less than STUDENT_TIMEOUT_FLOOR seconds.
+STUDENT_TIMEOUT_FACTOR = 4.0
+STUDENT_TIMEOUT_FLOOR = 300.0
 
 
 #: A notebook result's error when the submission holds no notebook of that name.
@@ -273,11 +277,15 @@ class Grader:
 
     def __init__(self, reference_dir, *, only=None, secret: str | None = None, sandbox: bool = True,
                  cell_timeout: float = 120.0, notebook_timeout: float = 600.0, memory_limit: int = 4 * 2**30,
-                 cache_dir=None, jobs: int | None = None, session_factory=None, interrupt_grace: float = 5.0):
+                 cache_dir=None, jobs: int | None = None, session_factory=None, interrupt_grace: float = 5.0,
+                 student_timeout: float | None = None):
         try:
             run_folder()        # this run's temporary folder; removes those of killed runs
         except RuntimeError as exc:
             raise GradingSetupError(str(exc)) from None
+        if student_timeout is not None and not student_timeout > 0:
+            raise GradingSetupError(f"--student-timeout must be > 0 seconds, got {student_timeout:g}")
+        self.student_timeout = student_timeout
         self.references = load_references(reference_dir, only)
         self.warnings: list = []
         if secret is None:
@@ -391,6 +399,23 @@ class Grader:
         except (OSError, ValueError, KeyError, TypeError):
             return ref.path.stat().st_size / 1000.0
 
+    def student_seconds(self) -> float:
+        """A student's time limit [s]: ``student_timeout``, or by default STUDENT_TIMEOUT_FACTOR times the
+        trusted runs' last durations (a notebook never run: its notebook timeout), at least the floor."""
+        if self.student_timeout is not None:
+            return self.student_timeout
+        try:
+            durations = json.loads(self._durations_path().read_text())
+        except (OSError, ValueError):
+            durations = {}
+        if not isinstance(durations, dict):
+            durations = {}
+        total = 0.0
+        for ref in self.references:
+            d = durations.get(ref.name)
+            total += float(d) if isinstance(d, (int, float)) and d >= 0 else self.config.notebook_timeout
+        return max(STUDENT_TIMEOUT_FLOOR, STUDENT_TIMEOUT_FACTOR * total)
+
     def _timed_trusted_run(self, ref: Reference, seeds: dict) -> dict:
         t0 = time.monotonic()
         expected = self._trusted_run(ref, seeds)
@@ -446,7 +471,9 @@ class Grader:
         return expected
 
     # ---- grading ----------------------------------------------------------------------------------
-    def grade_notebook(self, ref: Reference, student_dir: Path, student: str) -> NotebookResult:
+    def grade_notebook(self, ref: Reference, student_dir: Path, student: str,
+                       clock: "_StudentClock | None" = None) -> NotebookResult:
+        """Grade one notebook; ``clock``: the student's time limit, shared by that student's notebooks."""
         res = NotebookResult(name=ref.name)
         t0 = time.monotonic()
         sub_path = student_dir / ref.name
@@ -489,10 +516,15 @@ class Grader:
             res.notes.append(f"unknown exercise ids in your notebook (ignored): {', '.join(sorted(set(sub.unknown_ids)))}")
         seeds = {i: [s] for i, s in self._answer_seeds(ref, student, answers).items()}
         auto_answers = {i: s for i, s in answers.items() if not ref.exercises[i].manual}
-        with tempfile.TemporaryDirectory(prefix="course-grade-", dir=run_folder()) as tmp:
-            wd = fresh_workdir(tmp, student_dir)
-            run = run_notebook(ref, auto_answers, wd, self.config, seeds=seeds,
-                               session_factory=self.session_factory)
+        clock = clock or _StudentClock(self.student_seconds())
+        stop_at = clock.start()
+        if stop_at[0] <= time.monotonic():
+            run = NotebookRun(error=stop_at[1])
+        else:
+            with tempfile.TemporaryDirectory(prefix="course-grade-", dir=run_folder()) as tmp:
+                wd = fresh_workdir(tmp, student_dir)
+                run = run_notebook(ref, auto_answers, wd, self.config, seeds=seeds,
+                                   session_factory=self.session_factory, stop_at=stop_at)
         res.error = run.error
         res.notes += run.given_errors[:5]
         if run.restarts:
@@ -569,18 +601,38 @@ class Grader:
         report = StudentReport(student=student, warnings=list(self.warnings),
                                ignored=[n for n in found if n not in names])
 
+        clock = _StudentClock(None)
+
         def one(ref):
             # the trusted run of this notebook (a cache hit when prepared already), then the student's run:
             # each notebook's pair is one task, so a student's run overlaps the other notebooks' trusted runs
             with self._ref_locks[ref.name]:
                 self._prepare([(student, student_dir)], [ref])
-            return self.grade_notebook(ref, student_dir, student)
+            clock.seconds = clock.seconds or self.student_seconds()      # once the trusted runs are timed
+            return self.grade_notebook(ref, student_dir, student, clock)
 
         order = sorted(self.references, key=lambda r: -self._expected_seconds(r))    # longest first
         with ThreadPoolExecutor(max_workers=min(self.jobs, len(self.references))) as pool:
             done = dict(zip((r.name for r in order), pool.map(one, order)))
         report.notebooks = [done[r.name] for r in self.references]
         return report
+
+
+class _StudentClock:
+    """One student's time limit: ``seconds`` from the start of that student's first notebook run."""
+
+    def __init__(self, seconds):
+        self.seconds = seconds
+        self._deadline = None
+        self._lock = threading.Lock()
+
+    def start(self) -> tuple:
+        """(deadline as time.monotonic(), the reason a notebook cut by it fails with)."""
+        with self._lock:
+            if self._deadline is None:
+                self._deadline = time.monotonic() + self.seconds
+        return self._deadline, (f"the student's time limit of {self.seconds:g} s (--student-timeout) was used up "
+                                "before this notebook finished")
 
 
 def _write_json(path: Path, data) -> None:

@@ -99,7 +99,8 @@ def _run(session, code: str, timeout: float):
 
 
 def run_notebook(reference: Reference, answers: dict, workdir, config: SessionConfig, *,
-                 seeds: dict | None = None, env: dict | None = None, session_factory=None) -> NotebookRun:
+                 seeds: dict | None = None, env: dict | None = None, session_factory=None,
+                 stop_at: tuple | None = None) -> NotebookRun:
     """Run ``reference`` rebuilt with ``answers`` in a fresh kernel in ``workdir``.
 
     Parameters
@@ -111,6 +112,9 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
         ``course_lib.exercises._set_hidden_seed(id, seed)``.  Default: seed 0.
     session_factory : callable, optional
         ``factory(workdir, config, env) -> KernelSession`` (tests inject fakes); default the sandbox's.
+    stop_at : (float, str), optional
+        A deadline (``time.monotonic()``) earlier than the notebook's own, and the reason it gives (the
+        student's time limit): a cell it cuts short ends the run with that reason, not a fault.
     """
     from .sandbox import KernelSession
 
@@ -124,6 +128,9 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
     kenv = {"COURSE_LIB_GRADING": "1", "MPLBACKEND": "Agg", **(env or {})}
     t_start = time.monotonic()
     deadline = t_start + config.notebook_timeout
+    out_of_time = f"the notebook did not finish within {config.notebook_timeout:g} s"
+    if stop_at is not None and stop_at[0] < deadline:
+        deadline, out_of_time = stop_at
     stubbed: set = set()
     faults: dict = {}
     attempts = 0
@@ -140,6 +147,12 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                 run.error = f"the kernel could not start: {type(exc).__name__}: {str(exc)[:200]}"
                 run.seconds = time.monotonic() - t_start
                 return run
+            if any(e.forbidden for e in reference.exercises.values()):      # before any of the notebook's code
+                r = _kernel_call(session, "_seal()", min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+                if r.status != "ok":
+                    run.error = f"could not seal the not-allowed guard: {r.reason}"
+                    run.seconds = time.monotonic() - t_start
+                    return run
             last_exercise = None
             last_check = {c.exercise: k for k, c in enumerate(cells) if c.role in ("check", "hidden")}
             for k, cell in enumerate(cells):
@@ -158,7 +171,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                 for seed, source in runs:
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
-                        run.error = f"the notebook did not finish within {config.notebook_timeout:g} s"
+                        run.error = out_of_time
                         break
                     if seed is not None:
                         r = _kernel_call(session, f"_set_hidden_seed({cell.exercise!r}, {int(seed)})",
@@ -169,7 +182,11 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                         if r.status != "ok":
                             run.cell_errors.setdefault(cell.exercise, _reason(r, "hidden"))
                             continue
-                    r = _run(session, source, min(config.cell_timeout, deadline - time.monotonic()))
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        run.error = out_of_time
+                        break
+                    r = _run(session, source, min(config.cell_timeout, remaining))
                     got = _handovers(r.outputs)
                     for payload in got:
                         ok = (isinstance(payload, dict) and cell.role in ("check", "hidden")
@@ -186,6 +203,9 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                         else:
                             after = f" (after exercise {last_exercise})" if last_exercise else ""
                             run.given_errors.append(f"given code cell {k + 1}{after} raised {r.ename}: {r.evalue}"[:300])
+                    elif r.status == "timeout" and remaining < config.cell_timeout:
+                        run.error = out_of_time          # cut short by the notebook's (or student's) time
+                        break
                     elif r.status in ("timeout", "died"):
                         culprit = cell.exercise if cell.role != "given" else last_exercise
                         what = _reason(r, cell.role)

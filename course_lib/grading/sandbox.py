@@ -56,17 +56,20 @@ _ETC_FILES = ("ld.so.cache", "ld.so.conf", "ld.so.conf.d", "localtime", "timezon
 _PASS_ENV = ("PYTHONPATH", "LANG", "LC_ALL", "TZ", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
              "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 _PRIVATE_TMP = "/tmp"          # the sandbox's own tmpfs
-_TMPFS_BYTES = 2**30           # tmpfs pages are memory outside RLIMIT_AS: cap /tmp and /dev/shm
+_TMPFS_BYTES = 2**30           # tmpfs pages are memory outside RLIMIT_AS: /tmp and /dev/shm are capped,
+                               # at this or a quarter of the memory limit, whichever is smaller
 _MAX_SOCKET_DIR = 96           # the sockets are <this folder>/s-<n>: 107 bytes at most in all
 # Runs as the first process (inside the sandbox when there is one): copy the numba cache to a
-# writable private folder, set the memory limit, then become the kernel.
+# writable private folder, set the memory limits (address space; the size of any one file, which is
+# what caps a memfd), then become the kernel.
 _LAUNCHER = (
     "import os, resource, shutil, sys\n"
-    "limit, src, dst, conn = sys.argv[1:5]\n"
+    "limit, fsize, src, dst, conn = sys.argv[1:6]\n"
     "if src:\n"
     "    shutil.copytree(src, dst, dirs_exist_ok=True)\n"
     "if int(limit) > 0 and sys.platform.startswith('linux'):\n"
     "    resource.setrlimit(resource.RLIMIT_AS, (int(limit), int(limit)))\n"
+    "    resource.setrlimit(resource.RLIMIT_FSIZE, (int(fsize), int(fsize)))\n"
     "os.execv(sys.executable, [sys.executable, '-m', 'ipykernel_launcher', '-f', conn])\n")
 
 
@@ -110,11 +113,20 @@ def sandbox_status() -> tuple[bool, str]:
     return _trial(bwrap)
 
 
-def _namespace_args() -> list[str]:
+def tmpfs_bytes(memory_limit: int) -> int:
+    """The size of the sandbox's /tmp and of its /dev/shm, and the largest file (a memfd) a kernel may write."""
+    return min(_TMPFS_BYTES, memory_limit // 4) if memory_limit > 0 else _TMPFS_BYTES
+
+
+def _namespace_args(tmpfs: int = _TMPFS_BYTES) -> list[str]:
     return ["--unshare-user-try", "--unshare-net", "--unshare-pid", "--unshare-ipc", "--unshare-uts",
             "--unshare-cgroup-try", "--die-with-parent", "--new-session", "--cap-drop", "ALL",
-            "--dev", "/dev", "--proc", "/proc", "--size", str(_TMPFS_BYTES), "--tmpfs", _PRIVATE_TMP,
-            "--size", str(_TMPFS_BYTES), "--tmpfs", "/dev/shm"]
+            "--dev", "/dev", "--proc", "/proc", "--size", str(tmpfs), "--tmpfs", _PRIVATE_TMP,
+            "--size", str(tmpfs), "--tmpfs", "/dev/shm"]
+
+
+# bubblewrap's root and /dev are tmpfs of their own (uncapped memory): read-only once everything is mounted
+_READ_ONLY_LAST = ["--remount-ro", "/dev", "--remount-ro", "/"]
 
 
 def _system_binds() -> list[str]:
@@ -257,7 +269,7 @@ class KernelSession:
             home, numba_dst = os.path.join(area, "home"), os.path.join(area, "numba-cache")
             os.makedirs(home)
         launch = [sys.executable, "-c", _LAUNCHER, str(self.memory_limit),
-                  self.numba_cache_dir or "", numba_dst, conn]
+                  str(tmpfs_bytes(self.memory_limit)), self.numba_cache_dir or "", numba_dst, conn]
         env = self._kernel_env(home, numba_dst)
         if not self.sandbox:              # no bubblewrap to end it with the grader: the supervisor does
             return supervised(launch), env
@@ -269,9 +281,9 @@ class KernelSession:
         if self.numba_cache_dir:
             ro.append(self.numba_cache_dir)
         ipc = os.path.join(area, "ipc")
-        cmd = [_bwrap_path(), *_namespace_args(), *_system_binds(), *_ro_args(ro),
-               "--dir", home, "--bind", str(self.workdir), str(self.workdir), "--bind", ipc, ipc,
-               "--chdir", str(self.workdir), *launch]
+        cmd = [_bwrap_path(), *_namespace_args(tmpfs_bytes(self.memory_limit)), *_system_binds(),
+               *_ro_args(ro), "--dir", home, "--bind", str(self.workdir), str(self.workdir),
+               "--bind", ipc, ipc, *_READ_ONLY_LAST, "--chdir", str(self.workdir), *launch]
         return cmd, env
 
     def start(self) -> None:
