@@ -718,7 +718,11 @@ def _from_student(depth: int = 2) -> bool:
         name = frame.f_globals.get("__name__") or ""
         if name == "__main__":
             return True
-        if name == "course_lib" or (name.startswith("course_lib.") and name != __name__):
+        module = sys.modules.get(name)
+        # a library frame is one whose globals ARE a course_lib module's: a notebook that renames itself
+        # (globals()["__name__"] = "course_lib.x") is still the notebook
+        if (name == "course_lib" or (name.startswith("course_lib.") and name != __name__)) and \
+                module is not None and getattr(module, "__dict__", None) is frame.f_globals:
             return False
         frame = frame.f_back
     return True
@@ -759,9 +763,26 @@ def resolve_name(dotted: str):
     raise ValueError(f"not allowed list: cannot find {full}")
 
 
+def _blocker(original, qualified: str, message: str):
+    """A stand-in for ``original`` that raises NotAllowedError when the notebook calls it.
+
+    ``original`` is held in the closure only: no ``__wrapped__`` (``inspect.unwrap``), no default argument
+    (``__kwdefaults__``), none of the original's attributes copied; its name and docstring are kept."""
+    def blocked(*a, **k):
+        if _from_student():
+            raise NotAllowedError(message + qualified + "; write this part yourself")
+        return original(*a, **k)
+
+    for attr in ("__module__", "__name__", "__qualname__", "__doc__"):
+        try:
+            setattr(blocked, attr, getattr(original, attr))
+        except (AttributeError, TypeError):
+            pass
+    return blocked
+
+
 def _forbid(exercise_id: str, names) -> None:
     """Make ``names`` raise NotAllowedError when the notebook's code calls them (library code still may)."""
-    import functools
     import sys
 
     _allow()
@@ -776,20 +797,11 @@ def _forbid(exercise_id: str, names) -> None:
             init = original.__dict__.get("__init__")
             base_init = original.__init__
 
-            def blocked_init(self, *a, __orig=base_init, __name=dotted, **k):
-                if _from_student():
-                    raise NotAllowedError(message + __name + "; write this part yourself")
-                return __orig(self, *a, **k)
-
             _ACTIVE.append((original, "__init__", init))
-            original.__init__ = blocked_init
+            original.__init__ = _blocker(base_init, dotted, message)
             continue
 
-        @functools.wraps(original)
-        def blocked(*a, __orig=original, __name=dotted, **k):
-            if _from_student():
-                raise NotAllowedError(message + __name + "; write this part yourself")
-            return __orig(*a, **k)
+        blocked = _blocker(original, dotted, message)
 
         places = [owner] if not isinstance(owner, type) else []
         home = sys.modules.get(getattr(original, "__module__", None) or "")
@@ -831,6 +843,36 @@ def _allow() -> None:
         else:
             setattr(place, key, original)
     _ACTIVE_ID.clear()
+
+
+#: The guard's own names, which :func:`_seal` makes impossible to replace or delete as module attributes.
+_SEALED = frozenset({"__class__", "__dict__", "_forbid", "_allow", "_blocker", "_from_student", "_ACTIVE",
+                     "_ACTIVE_ID", "NotAllowedError", "resolve_name", "qualified_name", "_in_course_lib",
+                     "forbidden_names", "NOT_ALLOWED_GROUPS", "_set_hidden_seed", "_HIDDEN_SEEDS", "hidden_rng",
+                     "check", "_seal", "_SEALED", "_SealedModule"})
+
+
+class _SealedModule(type(os)):
+    """This module's type once sealed: its guard's names cannot be assigned or deleted."""
+
+    def __setattr__(self, name, value):
+        if name in _SEALED:
+            raise AttributeError(f"{__name__}.{name} cannot be replaced while grading")
+        super().__setattr__(name, value)
+
+    def __delattr__(self, name):
+        if name in _SEALED:
+            raise AttributeError(f"{__name__}.{name} cannot be deleted while grading")
+        super().__delattr__(name)
+
+
+def _seal() -> None:
+    """Seal this module (the grader calls it in a fresh kernel before any of the notebook's code runs):
+    ``course_lib.exercises._forbid = lambda *a: None`` then raises AttributeError instead of switching
+    the grader's guard off.  What this does not stop is in docs/grading.md."""
+    import sys
+
+    sys.modules[__name__].__class__ = _SealedModule
 
 
 def _guard_hook(info) -> None:

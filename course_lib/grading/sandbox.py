@@ -18,7 +18,10 @@ folder it can write to), so the shared cache stays read-only and a kernel cannot
 
 The memory limit is ``RLIMIT_AS`` (address space, hard limit, set before the kernel starts); the
 kernel with numpy, numba and ``course_lib.dynamics_fast`` compiled reserves about 1.2 GB of it.
-Disk use in ``workdir`` and the number of processes are not limited.
+Memory that RLIMIT_AS does not count is capped too: the sandbox's root and ``/dev`` (bubblewrap's own
+tmpfs) are read-only, ``/tmp`` and ``/dev/shm`` are tmpfs of :func:`tmpfs_bytes`, and no file (a memfd
+included) may grow beyond that size (``RLIMIT_FSIZE``).  The number of such files, System V shared
+memory, the total disk use in ``workdir`` and the number of processes are not limited.
 With ``sandbox=False`` everything above holds except the namespaces and the hidden filesystem.
 
 Whatever kills the grader kills the kernel and everything it started (:mod:`.lifetime`): bubblewrap's
