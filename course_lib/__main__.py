@@ -25,7 +25,8 @@ release DIR, grade DIR, grade-class CLASSDIR, export-nbgrader OUT
     (:func:`course_lib.grading.course.course_folder`, docs/grading.md), and exit 2 when there is none.
 
 Each command is a function ``_cmd_<name>(args)`` registered in :func:`build_parser`.  Errors print one
-line ``error: ...`` on stderr and exit with status 2.
+line ``error: ...`` on stderr and exit with status 2; so does a missing optional dependency, naming the
+extra that installs it (:mod:`course_lib.extras`).
 """
 from __future__ import annotations
 
@@ -220,11 +221,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Run a command; return the exit status."""
+    from .extras import missing_dependency
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except CommandError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:                 # an optional dependency: name it and its extra
+        missing = missing_dependency(exc, f"python -m course_lib {args.command}")
+        if missing is None:
+            raise
+        print(f"error: {missing}", file=sys.stderr)
         return 2
 
 

@@ -734,10 +734,14 @@ def resolve_name(dotted: str):
     ``dynamics.gravity_vector`` is relative to course_lib; a name whose first part is no course_lib module is
     absolute (``scipy.spatial.transform.Rotation.as_euler``: a route to the answer outside course_lib).  An
     absolute name of a package that is not installed gives None (nothing to guard: the notebook cannot call
-    it); any other name that does not resolve raises ValueError.
+    it); a course_lib module whose optional dependency is not installed raises
+    :class:`~course_lib.extras.MissingDependencyError` naming the package and its extra; any other name that
+    does not resolve raises ValueError.
     """
     import importlib
     import importlib.util
+
+    from .extras import missing_dependency
 
     relative = _in_course_lib(dotted)
     full = "course_lib." + dotted if relative else dotted
@@ -747,7 +751,10 @@ def resolve_name(dotted: str):
     for k in range(len(parts) - 1, 0, -1):
         try:
             obj = importlib.import_module(".".join(parts[:k]))
-        except ImportError:
+        except ImportError as exc:
+            missing = missing_dependency(exc, ".".join(parts[:k]))
+            if missing is not None:        # a course_lib module whose optional dependency is not installed
+                raise missing from None
             continue
         owner, rest = obj, parts[k:]
         try:

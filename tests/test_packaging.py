@@ -147,3 +147,66 @@ def test_ci_runs_the_readme_test_command():
         "no command line of .ci/run appears verbatim in a README code block; "
         f"CI lines: {ci}"
     )
+
+
+def _extra_closure(extra: str) -> set[str]:
+    """The distributions an extra installs, with the extras of this package it names (course_lib[viz,fast])."""
+    names, todo, seen = set(), [extra], set()
+    while todo:
+        group = todo.pop()
+        if group in seen:
+            continue
+        seen.add(group)
+        for req in _requirements(group):
+            if canonicalize_name(req.name) == PACKAGE:
+                todo.extend(req.extras)
+            else:
+                names.add(canonicalize_name(req.name))
+    return names
+
+
+def test_every_optional_dependency_names_the_extra_that_installs_it():
+    from course_lib.extras import OPTIONAL
+
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    core = {canonicalize_name(r.name) for r in _requirements()}
+    for module, (dist, extra) in OPTIONAL.items():
+        assert extra in extras, f"course_lib.extras.OPTIONAL[{module!r}]: no extra {extra!r} in pyproject.toml"
+        assert canonicalize_name(dist) in _extra_closure(extra), (
+            f"course_lib.extras.OPTIONAL[{module!r}]: the extra {extra!r} does not install {dist}")
+        assert canonicalize_name(dist) not in core, f"{dist} is a core dependency, not optional"
+
+
+def _cli_without(module: str, *argv: str):
+    """``python -m course_lib ARGV`` in a fresh interpreter where importing ``module`` fails as if not installed."""
+    import subprocess
+    import sys
+
+    code = (f"import sys; sys.modules[{module!r}] = None; sys.argv = ['python -m course_lib'] + {list(argv)!r}; "
+            "import runpy; runpy.run_module('course_lib', run_name='__main__')")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600)
+
+
+@pytest.mark.parametrize("module, extra", [("numba", "lab"), ("nbformat", "grade")])
+def test_release_without_an_optional_dependency_names_its_extra(tmp_path, module, extra):
+    """The issue's first setup: ``release`` without numba said "not allowed list: cannot find
+    course_lib.dynamics_fast.rnea"; without nbformat it gave a traceback.  Now one line naming the package
+    and its extra, exit status 2, nothing written."""
+    out = tmp_path / "student"
+    run = _cli_without(module, "release", str(out), "--source", str(ROOT))
+    lines = run.stderr.strip().splitlines()
+    assert run.returncode == 2, run.stderr
+    assert len(lines) == 1, run.stderr
+    assert lines[0].startswith("error: ") and f"needs {module}, which is not installed" in lines[0], lines[0]
+    assert f'pip install "course_lib[{extra}]"' in lines[0], lines[0]
+    assert "not allowed" not in run.stderr and "Traceback" not in run.stderr
+    assert not out.exists()
+
+
+def test_a_missing_dependency_of_another_command_names_its_extra(tmp_path):
+    run = _cli_without("jupyter_client", "grade", str(tmp_path), "--reference", str(ROOT), "--only",
+                       "00_setup_check")
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip().splitlines() == [
+        'error: python -m course_lib grade needs jupyter_client, which is not installed: pip install '
+        '"course_lib[grade]" (in the course folder: pip install -e ".[grade]")'], run.stderr
