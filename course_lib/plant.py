@@ -98,8 +98,14 @@ class Plant:
         return self.model.kinetic_energy(q, qd), self.model.potential_energy(q)
 
 
+def _progress_stream():
+    """Where a progress bar goes: stderr in a terminal, stdout in a notebook's kernel (JupyterLab shows
+    stderr on red, as an error; a carriage return redraws the line in either)."""
+    return sys.stdout if type(sys.stderr).__module__.startswith("ipykernel") else sys.stderr
+
+
 class Progress:
-    """A plain text progress bar on stderr with the time left (works in a terminal and in a notebook).
+    """A plain text progress bar with the time left, on stderr in a terminal and on stdout in a notebook.
 
     ``enabled``: True shows it from the start, False never, None (the default of :func:`simulate`)
     once a run has taken :data:`PROGRESS_AFTER` seconds.  The wall clock only decides what is
@@ -135,13 +141,15 @@ class Progress:
             bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
             elapsed = _time.perf_counter() - self.start
             left = f", about {elapsed * (1 - frac) / frac:.0f} s left" if frac > 0 else ""
-            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% ({elapsed:.0f} s{left})   ")
-            sys.stderr.flush()
+            stream = _progress_stream()
+            stream.write(f"\r{self.label} [{bar}] {pct:3d}% ({elapsed:.0f} s{left})   ")
+            stream.flush()
 
     def close(self):
         if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+            stream = _progress_stream()
+            stream.write("\n")
+            stream.flush()
 
 
 def check_vector(x, n, name):

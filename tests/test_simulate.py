@@ -349,6 +349,28 @@ def test_progress_bar_is_plain_text(pendulum, capsys):
     assert "simulate_batch" in capsys.readouterr().err and batch.q.shape == (1, 2)
 
 
+@pytest.mark.slow
+def test_progress_bar_in_a_notebook_kernel_is_on_stdout_not_red_stderr():
+    """In JupyterLab stderr is shown on red, as an error (the issue saw notebook 04's bars so): in a real
+    kernel the bar goes to stdout, with its carriage returns, and nothing to stderr."""
+    jupyter_client = pytest.importorskip("jupyter_client")
+    km, kc = jupyter_client.manager.start_new_kernel(kernel_name="python3")
+    try:
+        code = ("from course_lib import load_robot\nfrom course_lib.simulate import simulate\n"
+                "r = simulate(load_robot('planar_2r'), [0.2, 0.1], [0.0, 0.0], 0.1, method='rk4', dt=1e-3, "
+                "progress=True)\nassert r.success")
+        streams = {"stdout": "", "stderr": ""}
+        reply = kc.execute_interactive(code, timeout=120, output_hook=lambda msg: streams.__setitem__(
+            msg["content"]["name"], streams[msg["content"]["name"]] + msg["content"]["text"])
+            if msg["msg_type"] == "stream" else None)
+        assert reply["content"]["status"] == "ok", reply["content"]
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
+    assert streams["stderr"] == ""
+    assert "\rsimulate [" in streams["stdout"] and "100%" in streams["stdout"] and streams["stdout"].endswith("\n")
+
+
 # ---------------------------------------------------------------------------------------------
 # Runaways, budgets and torque functions that misbehave: stopped with when and why
 # ---------------------------------------------------------------------------------------------
