@@ -50,9 +50,15 @@ $(DEV_STAMP): pyproject.toml | $(VENV_CFG)
 
 # Saved notebooks keep the widgets' still fallbacks (viewer snapshots), not dead widget views.
 LAB_ARGS := --ContentsManager.pre_save_hook=course_lib.viz.saving.pre_save_hook
+# The server's informational log (a line per extension loaded) is left out, so that what it prints at
+# start is the block with its address and token; warnings and errors still show.
+LAB_LOG := --ServerApp.log_level=WARN --LabApp.log_level=WARN
 
 lab: $(RUNTIME_STAMP)
-	$(BIN)/jupyter lab $(ALLOW_ROOT) $(LAB_ARGS) notebooks
+	@echo "Starting JupyterLab. It opens in your browser; if it does not, open the address printed below"
+	@echo "under 'Or copy and paste one of these URLs' (http://localhost:8888/lab?token=..., with its token)."
+	@echo "Ctrl-C here stops the server."
+	$(BIN)/jupyter lab $(ALLOW_ROOT) $(LAB_LOG) $(LAB_ARGS) notebooks
 
 # Unit tests and doctests: testpaths and addopts come from pyproject.toml.
 # Exit code 5 (nothing collected) is a failure here: the suite can never be empty.

@@ -210,3 +210,62 @@ def test_a_missing_dependency_of_another_command_names_its_extra(tmp_path):
     assert run.stderr.strip().splitlines() == [
         'error: python -m course_lib grade needs jupyter_client, which is not installed: pip install '
         '"course_lib[grade]" (in the course folder: pip install -e ".[grade]")'], run.stderr
+
+
+def _make_variable(name: str) -> list[str]:
+    return re.search(rf"^{name} := (.*)$", (ROOT / "Makefile").read_text(encoding="utf-8"), re.M)[1].split()
+
+
+@pytest.mark.slow
+def test_make_lab_prints_the_address_with_its_token_first(tmp_path):
+    """``make lab``'s server, started with the Makefile's own arguments, shows before any other line of
+    its log the block with the address and the token, and that address opens the server."""
+    import json
+    import socket
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    pytest.importorskip("jupyterlab")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    (tmp_path / "notebooks").mkdir()
+    env = {**__import__("os").environ, "JUPYTER_CONFIG_DIR": str(tmp_path / "config"),
+           "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"), "JUPYTER_PLATFORM_DIRS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root", f"--port={port}",
+                             "--ServerApp.ip=127.0.0.1", "--ServerApp.port_retries=0", *_make_variable("LAB_LOG"),
+                             *_make_variable("LAB_ARGS"), "notebooks"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line.rstrip("\n"))
+            match = re.search(rf"http://127\.0\.0\.1:{port}/lab\?token=([0-9a-f]{{48}})\s*$", line)
+            if match:
+                break
+        assert match, "no address with a token in:\n" + "\n".join(lines)
+        # what comes before the address: the block's own lines, and warnings (nbgrader's in a hub image)
+        before = [ln for ln in lines if ln.startswith("[") and not ln.startswith(("[C ", "[W ", "[NbGrader | WARNING]"))]
+        assert before == [], "informational log lines before the address:\n" + "\n".join(lines)
+        url = f"http://127.0.0.1:{port}/api/status?token={match[1]}"
+        for attempt in range(60):                  # the block is logged as the server starts listening
+            try:
+                with urllib.request.urlopen(url, timeout=10) as r:
+                    status = json.loads(r.read())
+                break
+            except OSError:
+                assert proc.poll() is None, "the server exited:\n" + "\n".join(lines) + proc.stdout.read()
+                time.sleep(0.5)
+        assert "started" in status, status
+    finally:
+        import os
+        import signal
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)

@@ -58,6 +58,12 @@ Open the course in JupyterLab (creates the virtual environment `.venv` when it i
 make lab
 ```
 
+The first `make lab` installs the packages and compiles the course's numba kernels once (a few minutes);
+later ones start in seconds. JupyterLab then opens in your browser. If it does not (a remote machine, no
+default browser), the terminal shows the address to open, with its token, under "Or copy and paste one of
+these URLs": `http://localhost:8888/lab?token=...` (the port may differ). From another
+terminal in the course folder, `.venv/bin/jupyter server list` prints it again. Ctrl-C in that terminal stops the server.
+
 Check your answers: run an exercise's check cell (it says whether your answer is right, with a hint,
 never the answer), or check every notebook at once:
 
