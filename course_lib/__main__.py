@@ -15,9 +15,11 @@ regenerate [WHAT ...]
     instructor notebooks; ``--check`` only reports, ``--only NN`` limits it to some notebooks);
     default all of them.  The one way to regenerate them.  ``derived --check`` only reports what
     would change (exit status 1 if anything would).
-warm
+warm [--from DIR] [--to DIR]
     Compile the numba kernels once into their on-disk cache (``make`` runs it after installing), so
-    that a fresh kernel's first dynamics call takes milliseconds, not seconds.
+    that a fresh kernel's first dynamics call takes milliseconds, not seconds.  ``--from`` (default
+    ``$COURSE_LIB_NUMBA_CACHE``) first copies in a cache that ``--to`` wrote for another copy of the course
+    on the same machine or image: numba stamps its entries with the source's contents, so they load there.
 
 release DIR, grade DIR, grade-class CLASSDIR, export-nbgrader OUT
     The instructor's commands (:mod:`course_lib.grading`): they read the instructor notebooks of the
@@ -31,10 +33,15 @@ extra that installs it (:mod:`course_lib.extras`).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
 __all__ = ["build_parser", "main"]
+
+
+#: A shared warmed numba cache that ``warm`` (and so ``make lab``) copies in first (``warm --to`` writes one).
+SHARED_CACHE_ENV = "COURSE_LIB_NUMBA_CACHE"
 
 
 class CommandError(Exception):
@@ -176,14 +183,32 @@ def _cmd_warm(args) -> int:
     if default_backend() != "numba":
         print("numba is not installed: nothing to compile (the numpy backend needs no warming)")
         return 0
+    from . import dynamics_fast
+
     t0 = time.perf_counter()
+    seed = args.seed if args.seed is not None else os.environ.get(SHARED_CACHE_ENV) or None
+    if seed:
+        try:
+            n = dynamics_fast.seed_cache(seed)
+        except OSError as exc:
+            raise CommandError(f"warm --from: {exc}") from None
+        print(f"{n} cache files copied from {seed}")
     model = compile(load_robot("puma600"), "numba")
     z = np.zeros(model.n)
     for q in (z, np.zeros((2, model.n))):
         model.inverse_dynamics(q, q, q)
         model.mass_matrix(q)
         model.forward_dynamics(q, q, q)
-    print(f"numba kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    loaded, compiled = dynamics_fast.cache_counts()
+    print(f"numba kernels ready in {time.perf_counter() - t0:.1f} s: {loaded} loaded from the cache, {compiled} "
+          f"compiled, cached in {dynamics_fast.cache_folder()}")
+    if args.export:
+        try:
+            n = dynamics_fast.export_cache(args.export)
+        except OSError as exc:
+            raise CommandError(f"warm --to: {exc}") from None
+        print(f"{n} cache files copied to {args.export} (other copies of the course: warm --from {args.export}, "
+              f"or {SHARED_CACHE_ENV}={args.export})")
     return 0
 
 
@@ -212,7 +237,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keys, derived: only report what would change; exit 1 if anything would")
     r.add_argument("--only", nargs="+", default=None, metavar="NN", help="keys: only notebooks whose names start so")
     r.set_defaults(func=_cmd_regenerate)
-    w = sub.add_parser("warm", help="compile the numba kernels into their cache")
+    w = sub.add_parser("warm", help="compile the numba kernels into their cache",
+                       description="Compile the numba kernels into their on-disk cache, first copying a shared "
+                                   "warmed cache into it (--from, default $" + SHARED_CACHE_ENV + "), so that "
+                                   "whatever matches this copy of the course loads instead of compiling.")
+    w.add_argument("--from", dest="seed", default=None, metavar="DIR",
+                   help="a cache written by warm --to (writable by its owner only; default $" + SHARED_CACHE_ENV + ")")
+    w.add_argument("--to", dest="export", default=None, metavar="DIR",
+                   help="afterwards copy the cache into DIR, for other copies of the course on this machine or image")
     w.set_defaults(func=_cmd_warm)
     from .grading import add_commands
     add_commands(sub)

@@ -46,7 +46,7 @@ from numba import njit
 from .robot import parallel_axis
 
 __all__ = ["rnea", "crba", "forward_dynamics", "kernel_params", "rnea_single", "crba_single",
-           "forward_dynamics_single"]
+           "forward_dynamics_single", "cache_folder", "cache_counts", "seed_cache", "export_cache"]
 
 # Column offsets of the packed parameter array, one row per link.
 _RPRE, _PPRE, _RPOST, _PPOST, _AXIS, _PJ, _MASS, _COM, _INER, _PRISM, _OWN = 0, 9, 12, 21, 24, 27, 30, 31, 34, 43, 44
@@ -756,3 +756,79 @@ def forward_dynamics(prm, q, qd, tau, g, rtol):
     first sample whose ``M`` is singular to the relative pivot tolerance ``rtol`` (-1: none; that
     sample's row and every later singular one are NaN)."""
     return _fd_kernel(prm, _c(q), _c(qd), _c(tau), _c(g), float(rtol))
+
+
+# ----------------------------------------------------------------------------------------------
+# The on-disk cache of the machine code (python -m course_lib warm)
+# ----------------------------------------------------------------------------------------------
+
+def _dispatchers():
+    return [obj for obj in globals().values() if hasattr(obj, "stats") and hasattr(obj, "py_func")]
+
+
+def cache_folder():
+    """The folder numba keeps these kernels' machine code in: ``__pycache__`` beside this file when it is
+    writable, else the user's cache (or ``$NUMBA_CACHE_DIR``); a :class:`pathlib.Path`."""
+    from pathlib import Path
+
+    return Path(rnea_single.stats.cache_path)
+
+
+def cache_counts() -> tuple[int, int]:
+    """(kernels loaded from the on-disk cache, kernels compiled) in this process so far."""
+    hits = sum(sum(d.stats.cache_hits.values()) for d in _dispatchers())
+    misses = sum(sum(d.stats.cache_misses.values()) for d in _dispatchers())
+    return hits, misses
+
+
+def _cache_files(folder):
+    return sorted(folder.glob(f"{__name__.rsplit('.', 1)[-1]}.*.nb[ic]"))
+
+
+def _check_trusted(path) -> None:
+    """A cache holds machine code and pickles that numba loads: only from a folder that no one but its owner
+    (the user or root) can write."""
+    import os
+
+    st = path.stat()
+    if st.st_uid not in (0, os.getuid()) or st.st_mode & 0o022:
+        raise PermissionError(f"{path}: a numba cache must belong to you or root and be writable by its owner "
+                              f"only (owner uid {st.st_uid}, mode {st.st_mode & 0o777:o}); not used")
+
+
+def seed_cache(source) -> int:
+    """Copy a warmed cache of these kernels (:func:`export_cache` of the same source on the same kind of
+    machine) into :func:`cache_folder`; returns the number of files copied.
+
+    numba stamps each entry with the hash of the source file's contents and the machine's CPU, so an entry
+    of another copy of the same course (another clone, another user's) loads, and one that does not match
+    is compiled again as without it.  ``source`` and its files must be writable by their owner only
+    (PermissionError otherwise)."""
+    import shutil
+    from pathlib import Path
+
+    source = Path(source)
+    if not source.is_dir():
+        raise FileNotFoundError(f"numba cache {source}: no such folder")
+    _check_trusted(source)
+    files = _cache_files(source)
+    for f in files:
+        _check_trusted(f)
+    dest = cache_folder()
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in files:
+        shutil.copyfile(f, dest / f.name)
+    return len(files)
+
+
+def export_cache(dest) -> int:
+    """Copy the cache of these kernels (after ``python -m course_lib warm``) into ``dest``; the number of files."""
+    import shutil
+    from pathlib import Path
+
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    files = _cache_files(cache_folder())
+    for f in files:
+        shutil.copyfile(f, dest / f.name)
+    return len(files)
