@@ -109,3 +109,14 @@ def code_cells_by_role(nb) -> list:
     """(role, cell) of every code cell: role 'exercise', 'check' or 'given'."""
     return [(next((t for t in c.metadata.get("tags", []) if t in ("exercise", "check")), "given"), c)
             for c in nb.cells if c.cell_type == "code"]
+
+
+def reference_folder(path) -> Path:
+    """``path`` holding the toy reference notebook with its check keys computed (a trusted run)."""
+    from course_lib import grading
+
+    path = Path(path)
+    write(reference_notebook(), path / NAME)
+    changed = grading.update_keys(path)
+    assert len(changed) == 5, changed
+    return path

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from . import classroom
 from .course import CourseFolder, CourseNotFoundError, course_folder, package_dir, staged_output
-from .grader import Grader, GradingSetupError, StudentReport, hidden_seed
+from .grader import Grader, GradingSetupError, StudentReport, escaped_id, hidden_seed, printable
 from .notebook import NotebookError, read_reference, release_notebook
 
 __all__ = ["notebook_dir", "course_folder", "CourseNotFoundError", "release", "grade", "update_keys", "Grader", "GradingSetupError", "StudentReport",
@@ -255,6 +255,11 @@ def _cmd_grade(args) -> int:
         report = grader.grade(args.dir, args.student)
     except GradingSetupError as exc:
         return _error(exc)
+    except Exception as exc:  # noqa: BLE001 - the grader's own fault: status 2 ("could not run"), never 1 ("failed")
+        import traceback
+
+        traceback.print_exc()
+        return _error(f"the grader failed on this submission ({type(exc).__name__}: {str(exc)[:300]})")
     print(report.table())
     if args.feedback:
         Path(args.feedback).write_text(report.feedback(), encoding="utf-8")
@@ -277,16 +282,21 @@ def _cmd_grade_class(args) -> int:
           + (f" ({len(result.nbgrader_layout)} in nbgrader's layout)" if result.nbgrader_layout else ""))
     renamed = {name: sid for name, sid in result.ids.items() if name != sid}
     if renamed:
-        print(f"student ids: {', '.join(f'{name} -> {sid}' for name, sid in sorted(renamed.items()))}")
+        print(f"student ids: {', '.join(f'{escaped_id(name)} -> {escaped_id(sid)}' for name, sid in sorted(renamed.items()))}")
     print(f"graded {n} students ({len(result.reused)} unchanged since the last run, reused); "
           f"gradebook {result.gradebook}; feedback in {result.feedback_dir}")
     for sid in sorted(result.reports):
         rep = result.reports[sid]
-        print(f"  {sid}: {rep.points:g} of {rep.max_points:g} autograded points"
+        print(f"  {escaped_id(sid)}: {rep.points:g} of {rep.max_points:g} autograded points"
               + (f" ({len(rep.warnings)} warnings)" if rep.warnings else "")
-              + (f": {result.unmatched[sid]}" if sid in result.unmatched else ""))
+              + (f": {printable(result.unmatched[sid])}" if sid in result.unmatched else ""))
     for sid, why in sorted(result.failed.items()):
-        print(f"  {sid}: NOT GRADED: {why}")
+        print(f"  {escaped_id(sid)}: NOT GRADED: {printable(why)}")
+    for name, why in sorted(result.ignored.items()):
+        print(f"  {escaped_id(name)}: ignored, not graded: {why}")
+    if result.crashed:
+        return _error(f"the grader failed on {len(result.crashed)} student(s) ({', '.join(map(escaped_id, sorted(result.crashed)))}); "
+                      "the others were graded and the gradebook written, with the reason in their rows")
     if result.nothing_matched:
         return _error(f"no student's notebooks matched the reference in {result.class_dir} (a wrong class "
                       "folder, --layout or --reference?); the gradebook lists every student with the reason")

@@ -20,10 +20,11 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-from .grader import Grader, GradingSetupError, StudentReport
+from .grader import Grader, GradingSetupError, StudentReport, escaped_id, printable
 from .lifetime import run_folder
 
-__all__ = ["ClassResult", "grade_class", "read_manual_marks", "safe_extract", "find_students", "summary_path",
+__all__ = ["ClassResult", "ClassFolder", "grade_class", "read_manual_marks", "safe_extract", "find_students",
+           "spreadsheet_cell", "summary_path",
            "map_student_ids", "LAYOUTS"]
 
 #: The layouts of a class folder: ``auto`` reads each student's folder in the layout its shape shows.
@@ -73,27 +74,128 @@ def safe_extract(zip_path, target) -> Path:
     return target
 
 
-def find_students(class_dir) -> dict:
-    """Student id -> folder or zip path: every subfolder and every ``.zip`` of ``class_dir``."""
+@dataclass
+class ClassFolder:
+    """What a class folder holds: the students' submissions, those refused, and the folders left out."""
+
+    students: dict                  # folder name (or zip stem) -> the folder or zip
+    refused: dict                   # folder name -> why it is not graded (also in ``students``)
+    ignored: dict                   # a name of the class folder that is not a student's -> why
+
+
+def find_students(class_dir) -> ClassFolder:
+    """Every subfolder and every ``.zip`` of ``class_dir``, the folder name (the zip's stem) being the student.
+
+    A student with a folder and a zip (or two zips) is refused ("two submissions"); a folder whose name
+    begins with ``_`` is listed as ignored with the reason, a hidden one (``.git``) is skipped.
+    """
     class_dir = Path(class_dir)
     if not class_dir.is_dir():
         raise GradingSetupError(f"class folder {str(class_dir)!r} does not exist")
-    students = {}
+    students, refused, ignored, kinds = {}, {}, {}, {}
     for p in sorted(class_dir.iterdir()):
-        if p.name.startswith((".", "_")):
+        if p.name.startswith("."):
             continue
-        if p.is_symlink():
-            students[p.name] = p          # refused when graded: a link is nobody's own work
+        if p.name.startswith("_"):
+            ignored[p.name] = ("its name begins with '_', which marks a folder that is not a student's "
+                               "(__MACOSX, a gradebook's files): rename it to grade it")
             continue
-        if p.is_dir():
-            students[p.name] = p
+        if p.is_symlink() or p.is_dir():
+            name, kind = p.name, "a folder"   # a link is refused when graded: it is nobody's own work
         elif p.suffix.lower() == ".zip":
-            if p.stem in students:
-                raise GradingSetupError(f"student {p.stem!r} has both a folder and a zip in {class_dir}")
-            students[p.stem] = p
+            name, kind = p.stem, f"{p.name}"
+        else:
+            continue
+        if name in students:
+            kinds[name].append(kind)
+            refused[name] = f"two submissions ({' and '.join(kinds[name])}): hand in one"
+            continue
+        students[name], kinds[name] = p, [kind]
     if not students:
-        raise GradingSetupError(f"no student folders or zips in {str(class_dir)!r}")
-    return students
+        raise GradingSetupError(f"no student folders or zips in {str(class_dir)!r}"
+                                + (f" (ignored: {', '.join(map(escaped_id, ignored))})" if ignored else ""))
+    return ClassFolder(students=students, refused=refused, ignored=ignored)
+
+
+#: The first characters by which a spreadsheet reads a cell as a formula (OWASP's CSV injection list).
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_cell(value) -> str:
+    """A gradebook cell as a spreadsheet shows it as text: a student's text that begins with ``=``, ``+``,
+    ``-``, ``@``, a tab or a carriage return is prefixed with ``'`` (never the grader's own numbers)."""
+    text = str(value)
+    return "'" + text if text.startswith(_FORMULA_START) else text
+
+
+def _read_csv(path: Path, what: str, columns) -> list:
+    """The rows of a CSV file (UTF-8, a byte order mark allowed) as (line, {column: text}) pairs.
+
+    GradingSetupError naming the file, line and column of the first byte that is not UTF-8, of a
+    malformed line (a stray quote), of a row with more fields than the header, and the header when it
+    lacks one of ``columns``.
+    """
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise GradingSetupError(f"{path}: cannot read the {what}: {exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        start = exc.start
+        line = raw.count(b"\n", 0, start) + 1
+        column = start - (raw.rfind(b"\n", 0, start) + 1) + 1
+        raise GradingSetupError(f"{path} line {line} column {column}: the {what} is not UTF-8 text (byte "
+                                f"0x{raw[start]:02x}); save it as UTF-8 CSV") from None
+    reader = csv.reader(text.splitlines(), strict=True)
+    rows = []
+    try:
+        header = [f.strip() for f in next(reader, [])]
+        missing = [c for c in columns if c not in header]
+        if missing:
+            raise GradingSetupError(f"{path} line 1: the header must name the columns {', '.join(columns)} "
+                                    f"(it has {', '.join(header) or 'none'})")
+        for fields in reader:
+            line = reader.line_num
+            if not any(f.strip() for f in fields):
+                continue
+            if len(fields) > len(header):
+                raise GradingSetupError(f"{path} line {line} column {len(header) + 1}: {len(fields)} fields, "
+                                        f"but the header names {len(header)}")
+            rows.append((line, {h: (fields[k].strip() if k < len(fields) else "") for k, h in enumerate(header)}))
+    except csv.Error as exc:
+        lines = text.splitlines()
+        line = min(max(reader.line_num, 1), len(lines))
+        column = _quote_error_column("\n".join(lines[:line]))
+        where = f"line {line}" + (f" column {column[1]}" if column else "")
+        if column and column[0] != line:
+            where = f"line {column[0]} column {column[1]}"
+        raise GradingSetupError(f"{path} {where}: not a valid CSV line ({exc}); a field with a quote or a comma "
+                                "is written in double quotes, a quote in it doubled") from None
+    return rows
+
+
+def _quote_error_column(text: str):
+    """(line, column) of the first misplaced double quote of CSV ``text`` (a character after a closing
+    quote that is not a comma, or an opening quote never closed), or None."""
+    line, column, quoted, opened, at_start, k = 1, 0, False, None, True, 0
+    while k < len(text):
+        ch, nxt = text[k], text[k + 1:k + 2]
+        column += 1
+        if quoted and ch == '"' and nxt == '"':          # a doubled quote inside a quoted field
+            k, column = k + 2, column + 1
+            continue
+        if quoted and ch == '"':
+            quoted = False
+            if nxt not in ("", ",", "\n"):
+                return line, column + 1
+        elif not quoted and ch == '"' and at_start:
+            quoted, opened = True, (line, column)
+        if ch == "\n":
+            line, column = line + 1, 0
+        at_start = not quoted and ch in ",\n"
+        k += 1
+    return opened if quoted else None
 
 
 def map_student_ids(names, map_file=None, strip_prefix: str | None = None) -> dict:
@@ -107,17 +209,7 @@ def map_student_ids(names, map_file=None, strip_prefix: str | None = None) -> di
     mapping, problems = {}, []
     if map_file is not None:
         path = Path(map_file)
-        try:
-            text = path.read_text(encoding="utf-8-sig")
-        except OSError as exc:
-            raise GradingSetupError(f"{path}: cannot read the student-id map: {exc}") from None
-        reader = csv.DictReader(text.splitlines())
-        fields = [f.strip() for f in reader.fieldnames or []]
-        if not {"nbgrader_id", "student_id"} <= set(fields):
-            raise GradingSetupError(f"{path}: the header must name the columns nbgrader_id, student_id "
-                                    f"(it has {', '.join(fields) or 'none'})")
-        for line, row in enumerate(reader, start=2):
-            row = {k.strip(): (v or "").strip() for k, v in row.items() if k}
+        for line, row in _read_csv(path, "student-id map", ("nbgrader_id", "student_id")):
             folder, sid = row["nbgrader_id"], row["student_id"]
             where = f"{path.name} line {line}"
             if not folder or not sid:
@@ -202,19 +294,12 @@ def _digest(path: Path) -> str:
 def read_manual_marks(path, students, exercises: dict) -> dict:
     """Read ``student, exercise, points`` rows; every problem of the file in one GradingSetupError."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise GradingSetupError(f"{path}: cannot read the marks file: {exc}") from None
-    reader = csv.DictReader(text.splitlines())
-    need = {"student", "exercise", "points"}
-    if not reader.fieldnames or not need <= {f.strip() for f in reader.fieldnames}:
-        raise GradingSetupError(f"{path}: the header must name the columns student, exercise, points")
+    shown = {form: s for s in students for form in (escaped_id(s), spreadsheet_cell(escaped_id(s)))}
     marks, problems = {}, []
-    for line, row in enumerate(reader, start=2):
-        row = {k.strip(): (v or "").strip() for k, v in row.items() if k}
+    for line, row in _read_csv(path, "marks file", ("student", "exercise", "points")):
         s, e, p = row["student"], row["exercise"], row["points"]
         where = f"{path.name} line {line}"
+        s = s if s in students else shown.get(s, s)
         if s not in students:
             problems.append(f"{where}: unknown student {s!r}")
             continue
@@ -228,7 +313,7 @@ def read_manual_marks(path, students, exercises: dict) -> dict:
         try:
             value = float(p)
         except ValueError:
-            problems.append(f"{where}: points {p!r} is not a number")
+            problems.append(f"{where} column points: {p!r} is not a number")
             continue
         if not 0 <= value <= ex.points:
             problems.append(f"{where}: points {value:g} outside 0..{ex.points:g} for {e}")
@@ -250,6 +335,8 @@ class ClassResult:
     reused: list                    # student ids whose earlier report was reused
     failed: dict                    # student id -> why the submission could not be graded at all
     unmatched: dict = field(default_factory=dict)   # student id -> why none of its notebooks matched
+    crashed: dict = field(default_factory=dict)     # student id -> the grader's own failure on it (also in failed)
+    ignored: dict = field(default_factory=dict)     # a name of the class folder that is not a student's -> why
     ids: dict = field(default_factory=dict)         # folder name -> student id
     nbgrader_layout: list = field(default_factory=list)  # student ids read in nbgrader's layout
     class_dir: Path | None = None   # the folder the students were read from
@@ -272,7 +359,7 @@ class _Progress:
             width = 30
             filled = int(width * self.done / max(self.total, 1))
             bar = "#" * filled + "." * (width - filled)
-            line = f"[{bar}] {self.done}/{self.total} students graded ({label})"
+            line = f"[{bar}] {self.done}/{self.total} students graded ({escaped_id(label)})"
             if self.tty:
                 self.stream.write("\r" + line + ("\n" if self.done == self.total else ""))
             else:
@@ -296,11 +383,12 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
     if layout not in LAYOUTS:
         raise GradingSetupError(f"layout {layout!r}: choose from {', '.join(LAYOUTS)}")
     class_dir = _nbgrader_root(Path(class_dir), layout)
-    folders = find_students(class_dir)
+    found = find_students(class_dir)
     jobs = max(1, jobs or os.cpu_count() or 1)
     grader = Grader(reference_dir, only=only, jobs=1, **grader_kwargs)
-    ids = map_student_ids(folders, student_ids, strip_prefix)
-    students = {ids[name]: src for name, src in folders.items()}
+    ids = map_student_ids(found.students, student_ids, strip_prefix)
+    students = {ids[name]: src for name, src in found.students.items()}
+    failed = {ids[name]: why for name, why in found.refused.items()}       # not graded, with the reason
     exercises = {e.id: e for r in grader.references for e in r.exercises.values()}
     marks = read_manual_marks(manual, students, exercises) if manual else {}
     gradebook = Path(gradebook)
@@ -310,8 +398,15 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
     ref_digest = hashlib.sha256(b"".join(r.path.read_bytes() for r in grader.references)).hexdigest()
     reports, reused, todo = {}, [], {}
     for sid, src in students.items():
+        if sid in failed:
+            continue
         state = state_dir / f"{sid}.json"
-        sig = hashlib.sha256(f"{_digest(src)}:{ref_digest}:{grader.secret}:{grader._fingerprint}".encode()).hexdigest()
+        try:
+            digest = _digest(src)
+        except OSError as exc:
+            failed[sid] = f"cannot be read ({exc})"
+            continue
+        sig = hashlib.sha256(f"{digest}:{ref_digest}:{grader.secret}:{grader._fingerprint}".encode()).hexdigest()
         if not force and state.exists():
             try:
                 data = json.loads(state.read_text())
@@ -325,13 +420,17 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
     nbgrader_shaped = [sid for sid, src in students.items()
                        if (layout == "nbgrader" and src.is_dir() and not src.is_symlink())
                        or (layout == "auto" and _is_nbgrader_submission(src, grader.references))]
-    failed = {}
+    crashed = {}
     with tempfile.TemporaryDirectory(prefix="course-class-nbgrader-", dir=run_folder()) as gathered:
         views = {}                       # a student in nbgrader's layout: the notebooks gathered flat
         for sid in nbgrader_shaped:
             if sid in todo:
                 folder = Path(gathered) / sid
-                views[sid] = (folder, _gather_nbgrader(students[sid], grader.references, folder))
+                try:
+                    views[sid] = (folder, _gather_nbgrader(students[sid], grader.references, folder))
+                except OSError as exc:
+                    failed[sid] = f"cannot be read ({exc})"
+                    del todo[sid]
         if todo:
             grader.jobs = jobs               # the trusted runs of the reference notebooks, in parallel
             try:
@@ -374,10 +473,15 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
                     except (ValueError, OSError) as exc:   # an unsafe or unreadable zip or link: that student only
                         failed[sid] = str(exc)
                         progress.step(f"{sid}: not graded")
+                    except Exception as exc:  # noqa: BLE001 - the grader's own fault on one student: the others go on
+                        crashed[sid] = failed[sid] = (f"the grader failed on this submission ({type(exc).__name__}: "
+                                                      f"{str(exc)[:300]})")
+                        progress.step(f"{sid}: the grader failed")
     unmatched = {sid: _unmatched_reason(rep, grader.references) for sid, rep in reports.items() if not rep.matched}
     _write_outputs(grader, students, reports, failed, unmatched, marks, gradebook, feedback_dir)
     return ClassResult(reports=reports, gradebook=gradebook, feedback_dir=feedback_dir, reused=reused,
-                       failed=failed, unmatched=unmatched, ids=ids, nbgrader_layout=nbgrader_shaped,
+                       failed=failed, unmatched=unmatched, crashed=crashed, ignored=found.ignored, ids=ids,
+                       nbgrader_layout=nbgrader_shaped,
                        class_dir=class_dir)
 
 
@@ -393,11 +497,14 @@ def _write_outputs(grader, students, reports, failed, unmatched, marks, gradeboo
     with open(gradebook, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(["student", *[e.id for e in exercises], "total", "max", "note"])
+
+        def row_of(sid, cells, note):     # the student's own text (id, reasons) escaped, quoted against formulas
+            w.writerow([spreadsheet_cell(escaped_id(sid)), *cells, spreadsheet_cell(printable(note))])
+
         for sid in students:
             rep = reports.get(sid)
             if rep is None:
-                w.writerow([sid, *["" for _ in exercises], "", f"{max_total:g}",
-                            f"not graded: {failed.get(sid, 'no report')}"])
+                row_of(sid, ["" for _ in exercises] + ["", f"{max_total:g}"], f"not graded: {failed.get(sid, 'no report')}")
                 continue
             by_id = {e.id: e for e in rep.exercises}
             row, total = [], 0.0
@@ -411,7 +518,7 @@ def _write_outputs(grader, students, reports, failed, unmatched, marks, gradeboo
                     pts = r.points if r else 0.0
                     row.append(f"{pts:g}")
                     total += pts
-            w.writerow([sid, *row, f"{total:g}", f"{max_total:g}", unmatched.get(sid, "")])
+            row_of(sid, [*row, f"{total:g}", f"{max_total:g}"], unmatched.get(sid, ""))
     feedback_dir.mkdir(parents=True, exist_ok=True)
     for sid, rep in reports.items():
         text = rep.feedback()
@@ -421,9 +528,10 @@ def _write_outputs(grader, students, reports, failed, unmatched, marks, gradeboo
                  for e in exercises if e.manual and (sid, e.id) in marks]
         if extra:
             text += "\n## Marks for written answers\n\n" + "\n".join(extra) + "\n"
-        (feedback_dir / f"{sid}.md").write_text(text, encoding="utf-8")
+        (feedback_dir / f"{escaped_id(sid)}.md").write_text(text, encoding="utf-8")
     for sid, why in failed.items():
-        (feedback_dir / f"{sid}.md").write_text(f"# Feedback for {sid}\n\nNot graded: {why}\n", encoding="utf-8")
+        (feedback_dir / f"{escaped_id(sid)}.md").write_text(f"# Feedback for {escaped_id(sid)}\n\nNot graded: {printable(why)}\n",
+                                                           encoding="utf-8")
     manual = [e for e in exercises if e.manual]
     if manual:
         lines = ["# Written answers to mark", "",
@@ -436,5 +544,5 @@ def _write_outputs(grader, students, reports, failed, unmatched, marks, gradeboo
             for sid, rep in sorted(reports.items()):
                 r = next((x for x in rep.exercises if x.id == e.id), None)
                 text = (r.text if r else "") or "(no answer)"
-                lines += [f"### {sid}", ""] + [f"> {ln}" if ln else ">" for ln in text.splitlines()] + [""]
+                lines += [f"### {escaped_id(sid)}", ""] + [f"> {ln}" if ln else ">" for ln in text.splitlines()] + [""]
         summary_path(gradebook).write_text("\n".join(lines), encoding="utf-8")

@@ -31,7 +31,7 @@ from .notebook import NotebookError, Reference, read_reference, read_submission,
 from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
 
 __all__ = ["GradingSetupError", "NOTEBOOK_MISSING", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
-           "hidden_seed", "load_references", "printable", "DEFAULT_SECRET"]
+           "hidden_seed", "load_references", "printable", "escaped_id", "DEFAULT_SECRET"]
 
 DEFAULT_SECRET = "course_lib-default-secret"
 SECRET_ENV = "COURSE_LIB_GRADING_SECRET"
@@ -132,7 +132,7 @@ class StudentReport:
 
     def feedback(self) -> str:
         """The student's feedback file (markdown)."""
-        out = [f"# Feedback for {printable(self.student)}", ""]
+        out = [f"# Feedback for {escaped_id(self.student)}", ""]
         out.append(f"Autograded points: {sum(e.points for e in self.exercises if e.result != 'manual'):g} of "
                    f"{sum(e.max_points for e in self.exercises if e.result != 'manual'):g}.")
         out.append("")
@@ -197,6 +197,21 @@ def hidden_seed(secret: str, student: str, exercise_id: str, answer: str = "") -
 def printable(text: str) -> str:
     """Text with control characters (terminal escapes, newlines) replaced, for tables and feedback."""
     return "".join(ch if ch.isprintable() else "?" for ch in str(text))
+
+
+def escaped_id(student: str) -> str:
+    """A student id as it is shown (summary, progress, gradebook, feedback file name): each control
+    character escaped as Python writes it (ESC as ``\\x1b``) and a backslash doubled, so that two
+    different ids are never shown alike and no terminal escape reaches the screen."""
+    out = []
+    for ch in str(student):
+        if ch == "\\":
+            out.append("\\\\")
+        elif ch.isprintable():
+            out.append(ch)
+        else:
+            out.append(repr(ch)[1:-1])
+    return "".join(out)
 
 
 def load_references(reference_dir, only=None) -> list[Reference]:
@@ -479,7 +494,7 @@ class Grader:
                 if flagged:
                     problems[ex.id] = flagged
             elif not cells:
-                problems[ex.id] = "exercise cell missing (no cell starts with its '# EXERCISE' header)"
+                problems[ex.id] = "exercise cell missing (no cell has its '# EXERCISE' header in its first comment lines)"
             else:
                 problems[ex.id] = f"the exercise cell appears {len(cells)} times; keep exactly one"
         if sub.unused:

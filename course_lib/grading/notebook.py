@@ -223,6 +223,30 @@ class Submission:
     unknown_ids: list[str] = field(default_factory=list)          # exercise headers the reference lacks
 
 
+def _header_id(source: str, cell_type) -> str | None:
+    """The exercise id of a submitted cell's header, or None.
+
+    A code cell's ``# EXERCISE <id>`` may be on any line of its leading comment block (a student's
+    note above it); a markdown cell's ``<!-- EXERCISE <id> -->`` is its first non-blank line.
+    """
+    lines = source.splitlines()
+    if cell_type == "markdown":
+        m = _MD_HEADER_RE.match(next((ln for ln in lines if ln.strip()), ""))
+        return m.group(1) if m else None
+    if cell_type != "code":
+        return None
+    for ln in lines:
+        ln = ln.strip()
+        if not ln:
+            continue
+        if not ln.startswith("#"):
+            return None
+        m = _CODE_HEADER_RE.match(ln)
+        if m:
+            return m.group(1)
+    return None
+
+
 def read_submission(path, reference: Reference) -> Submission:
     """Read a student's notebook; NotebookError (with the reason) if it is not valid nbformat."""
     path = Path(path)
@@ -230,14 +254,12 @@ def read_submission(path, reference: Reference) -> Submission:
     _validate(nb, "submission")
     sub = Submission(name=path.name)
     known = {c.source for c in reference.cells}
+    given = {c.source for c in reference.cells if c.role not in ("exercise", "answer")}
     for k, cell in enumerate(nb["cells"]):
-        src = _source(cell)
+        src = _source(cell).removeprefix("\ufeff")    # a cell pasted from a file saved with a byte order mark
         ctype = cell.get("cell_type")
-        first = src.lstrip("\n").split("\n", 1)[0] if src.strip() else ""
-        m = (_CODE_HEADER_RE if ctype == "code" else _MD_HEADER_RE if ctype == "markdown" else None)
-        m = m.match(first) if m is not None else None
-        if m:
-            ex_id = m.group(1)
+        ex_id = _header_id(src, ctype) if src not in given else None   # a reference's own cell is no answer
+        if ex_id:
             ref = reference.exercises.get(ex_id)
             if ref is None:
                 sub.unknown_ids.append(ex_id)
@@ -367,6 +389,23 @@ def static_scan(source: str, forbidden) -> str:
         tree = ast.parse("\n".join(kept))
     except SyntaxError:
         return ""                      # the run reports the syntax error itself
+    except Exception as exc:  # noqa: BLE001 - RecursionError, MemoryError, ...: that exercise fails, nothing else
+        return _unscannable(exc)
+    try:
+        return _scan(tree, forbidden)
+    except Exception as exc:  # noqa: BLE001 - as above, for a tree too deep to walk
+        return _unscannable(exc)
+
+
+def _unscannable(exc: BaseException) -> str:
+    why = f"{type(exc).__name__}: {str(exc)[:120]}" if str(exc) else type(exc).__name__
+    return f"your cell could not be scanned for not-allowed names ({why}): simplify it"
+
+
+def _scan(tree, forbidden) -> str:
+    """:func:`static_scan` on the parsed cell."""
+    import ast
+
     from ..exercises import qualified_name
 
     banned = {}
