@@ -151,14 +151,17 @@ def test_the_static_scan_fails_a_cell_it_cannot_parse(source, error):
         f"your cell could not be scanned for not-allowed names ({error}")
 
 
-def test_the_static_scan_fails_on_any_exception(monkeypatch):
+@pytest.mark.parametrize("step", ["parse", "walk"])
+def test_the_static_scan_fails_on_any_exception(monkeypatch, step):
     import ast
 
     def broken(*args, **kwargs):
         raise ValueError("bad input")
 
-    monkeypatch.setattr(ast, "parse", broken)
-    assert "(ValueError: bad input)" in static_scan("x = 1", ("dynamics.gravity_vector",))
+    with monkeypatch.context() as patch:        # undone before the assertion, which pytest parses itself
+        patch.setattr(ast, step, broken)
+        reason = static_scan("x = 1", ("dynamics.gravity_vector",))
+    assert "(ValueError: bad input)" in reason
 
 
 def test_gradebook_cells_and_shown_ids():
@@ -180,3 +183,16 @@ def test_find_students_reports_two_submissions_and_ignored_folders(tmp_path):
     assert found.refused == {"bob": "two submissions (a folder and bob.zip): hand in one",
                              "carol": "two submissions (a folder and carol.ZIP and carol.zip): hand in one"}
     assert list(found.ignored) == ["_notes"]
+
+
+def test_a_header_below_a_note_and_a_byte_order_mark_are_read(ref_dir, reference_nb, tmp_path):
+    from course_lib.grading.notebook import read_reference, read_submission
+
+    nb = toys.replace_exercise(reference_nb, "ex00_1", "\n# my answer\n#\n" + toys.EX1)
+    nb = toys.replace_exercise(nb, "ex00_2", "\ufeff" + toys.EX2)
+    nb = toys.replace_exercise(nb, "ex00_3", "big = True\n" + toys.EX3)           # not a header: code comes first
+    path = toys.write(nb, tmp_path / toys.NAME)
+    _with_bom(path)
+    sub = read_submission(path, read_reference(ref_dir / toys.NAME))
+    assert sorted(sub.answers) == ["ex00_1", "ex00_2", "ex00_4", "ex00_5", "ex00_6"]
+    assert sub.answers["ex00_2"] == [toys.EX2]                                     # the mark is not run
