@@ -282,7 +282,8 @@ def _cmd_grade_class(args) -> int:
           + (f" ({len(result.nbgrader_layout)} in nbgrader's layout)" if result.nbgrader_layout else ""))
     renamed = {name: sid for name, sid in result.ids.items() if name != sid}
     if renamed:
-        print(f"student ids: {', '.join(f'{escaped_id(name)} -> {escaped_id(sid)}' for name, sid in sorted(renamed.items()))}")
+        print("student ids: " + ", ".join(f"{escaped_id(name)} -> {escaped_id(sid)}"
+                                          for name, sid in sorted(renamed.items())))
     print(f"graded {n} students ({len(result.reused)} unchanged since the last run, reused); "
           f"gradebook {result.gradebook}; feedback in {result.feedback_dir}")
     for sid in sorted(result.reports):
@@ -295,8 +296,9 @@ def _cmd_grade_class(args) -> int:
     for name, why in sorted(result.ignored.items()):
         print(f"  {escaped_id(name)}: ignored, not graded: {why}")
     if result.crashed:
-        return _error(f"the grader failed on {len(result.crashed)} student(s) ({', '.join(map(escaped_id, sorted(result.crashed)))}); "
-                      "the others were graded and the gradebook written, with the reason in their rows")
+        names = ", ".join(map(escaped_id, sorted(result.crashed)))
+        return _error(f"the grader failed on {len(result.crashed)} student(s) ({names}); the others were graded "
+                      "and the gradebook written, with the reason in their rows")
     if result.nothing_matched:
         return _error(f"no student's notebooks matched the reference in {result.class_dir} (a wrong class "
                       "folder, --layout or --reference?); the gradebook lists every student with the reason")

@@ -103,7 +103,7 @@ def find_students(class_dir) -> ClassFolder:
         if p.is_symlink() or p.is_dir():
             name, kind = p.name, "a folder"   # a link is refused when graded: it is nobody's own work
         elif p.suffix.lower() == ".zip":
-            name, kind = p.stem, f"{p.name}"
+            name, kind = p.stem, p.name
         else:
             continue
         if name in students:
@@ -164,12 +164,8 @@ def _read_csv(path: Path, what: str, columns) -> list:
                                         f"but the header names {len(header)}")
             rows.append((line, {h: (fields[k].strip() if k < len(fields) else "") for k, h in enumerate(header)}))
     except csv.Error as exc:
-        lines = text.splitlines()
-        line = min(max(reader.line_num, 1), len(lines))
-        column = _quote_error_column("\n".join(lines[:line]))
-        where = f"line {line}" + (f" column {column[1]}" if column else "")
-        if column and column[0] != line:
-            where = f"line {column[0]} column {column[1]}"
+        quote = _quote_error_column("\n".join(text.splitlines()[:max(reader.line_num, 1)]))
+        where = f"line {quote[0]} column {quote[1]}" if quote else f"line {reader.line_num}"
         raise GradingSetupError(f"{path} {where}: not a valid CSV line ({exc}); a field with a quote or a comma "
                                 "is written in double quotes, a quote in it doubled") from None
     return rows
@@ -504,7 +500,8 @@ def _write_outputs(grader, students, reports, failed, unmatched, marks, gradeboo
         for sid in students:
             rep = reports.get(sid)
             if rep is None:
-                row_of(sid, ["" for _ in exercises] + ["", f"{max_total:g}"], f"not graded: {failed.get(sid, 'no report')}")
+                row_of(sid, ["" for _ in exercises] + ["", f"{max_total:g}"],
+                       f"not graded: {failed.get(sid, 'no report')}")
                 continue
             by_id = {e.id: e for e in rep.exercises}
             row, total = [], 0.0
@@ -530,8 +527,8 @@ def _write_outputs(grader, students, reports, failed, unmatched, marks, gradeboo
             text += "\n## Marks for written answers\n\n" + "\n".join(extra) + "\n"
         (feedback_dir / f"{escaped_id(sid)}.md").write_text(text, encoding="utf-8")
     for sid, why in failed.items():
-        (feedback_dir / f"{escaped_id(sid)}.md").write_text(f"# Feedback for {escaped_id(sid)}\n\nNot graded: {printable(why)}\n",
-                                                           encoding="utf-8")
+        text = f"# Feedback for {escaped_id(sid)}\n\nNot graded: {printable(why)}\n"
+        (feedback_dir / f"{escaped_id(sid)}.md").write_text(text, encoding="utf-8")
     manual = [e for e in exercises if e.manual]
     if manual:
         lines = ["# Written answers to mark", "",
