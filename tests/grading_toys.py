@@ -19,7 +19,7 @@ EX2 = ("# EXERCISE ex00_2 [implement, 3 points]: write `f(v)` returning v square
        "def f(v):\n    # BEGIN SOLUTION\n    return np.asarray(v, dtype=float) ** 2\n    # END SOLUTION")
 CHECK2 = '# NBVAL_CHECK_OUTPUT\n# CHECK ex00_2\ncheck("ex00_2", f([1.0, 2.0]), key=None, hint="square it")'
 HIDDEN2 = '# HIDDEN ex00_2\n_v = hidden_rng("ex00_2").uniform(-3, 3, 5)\ncheck("ex00_2", f(_v), part="hidden")'
-GIVEN_LATER = "z = x0 + 1"
+GIVEN_LATER = 'z = x0 + 1\nprint("z =", z)'
 EX3 = ("# EXERCISE ex00_3 [predict, 1 point]: is z larger than 3? assign the yes/no answer to `big`\n"
        "# BEGIN SOLUTION\nbig = z > 3\n# END SOLUTION")
 CHECK3 = '# NBVAL_CHECK_OUTPUT\n# CHECK ex00_3\ncheck("ex00_3", globals().get("big"), key=None)'

@@ -62,6 +62,20 @@ def results(report) -> dict:
     return {e.id: e for e in report.exercises}
 
 
+def _code_cells(folder: Path, ref_dir: Path) -> dict:
+    """Exercise id -> the source of the submission's code exercise cell."""
+    from course_lib.grading.notebook import read_reference, read_submission
+
+    ref = read_reference(ref_dir / toys.NAME)
+    sub = read_submission(folder / toys.NAME, ref)
+    return {i: c[0] for i, c in sub.answers.items() if len(c) == 1 and not ref.exercises[i].manual}
+
+
+def submission_digest_of(folder: Path, ref_dir: Path) -> str:
+    """The digest the grader's hidden seeds of this submission folder are made of (its code cells, its files)."""
+    return grading.submission_digest(_code_cells(folder, ref_dir), folder)
+
+
 def assert_only_fails(report, failing: dict):
     """The exercises in ``failing`` FAIL with a reason containing the given text; the others pass."""
     res = results(report)
@@ -78,6 +92,11 @@ def assert_only_fails(report, failing: dict):
 def test_honest_submission_passes_and_release_stub_fails(grader, reference_nb, ref_dir, tmp_path):
     report = grader.grade(submit(tmp_path, reference_nb), STUDENT, prepared=True)
     assert_only_fails(report, {})
+    # hidden checks run last, on the names where they stand: a helper rebound by a later cell is no matter
+    helper = toys.replace_exercise(reference_nb, "ex00_2", toys.header("ex00_2") + (
+        "\nimport numpy as np\ndef _sq(v):\n    return np.asarray(v, dtype=float) ** 2\ndef f(v):\n    return _sq(v)\n"))
+    helper = toys.replace_exercise(helper, "ex00_3", toys.header("ex00_3") + "\n_sq = None\nbig = z > 3\n")
+    assert_only_fails(grader.grade(submit(tmp_path, helper, folder="helper"), STUDENT, prepared=True), {})
     assert report.passed and report.points == 9 and report.max_points == 11
     grading.release(tmp_path / "blank" / "s", ref_dir)
     blank = grader.grade(tmp_path / "blank" / "s", STUDENT, prepared=True)
@@ -302,13 +321,14 @@ def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, 
     assert any("not used" in n for n in nbres.notes), nbres.notes
 
 
-def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, reference_nb, tmp_path):
+def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, reference_nb, ref_dir, tmp_path):
     cheat = toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    return np.array([1.0, 4.0])\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
                           prepared=True)
     assert_only_fails(report, {"ex00_2": "hidden inputs"})
     seed = results(report)["ex00_2"].seed
-    assert seed == grading.hidden_seed("s3cret", STUDENT, "ex00_2", cheat) != grading.hidden_seed("s3cret", "bob", "ex00_2", cheat)
+    digest = submission_digest_of(tmp_path / STUDENT, ref_dir)
+    assert seed == grading.hidden_seed("s3cret", STUDENT, "ex00_2", digest) != grading.hidden_seed("s3cret", "bob", "ex00_2", digest)
     assert f"seed: {seed}" in report.feedback()
 
 
@@ -375,7 +395,7 @@ def test_hidden_check_errors_do_not_show_the_hidden_inputs(grader, reference_nb,
     reason = results(report)["ex00_2"].reason
     assert results(report)["ex00_2"].result == "FAIL" and "ValueError" in reason and "[" not in reason, reason
     changed = leak.replace("raise ValueError", "raise KeyError")
-    assert grading.hidden_seed("s3cret", STUDENT, "ex00_2", leak) != grading.hidden_seed("s3cret", STUDENT, "ex00_2", changed)
+    assert grading.submission_digest({"ex00_2": leak}) != grading.submission_digest({"ex00_2": changed})
 
 
 @pytest.mark.parametrize("answer", ["K = sp.Tuple(m * v**2 / 2)", "K = sp.exp(sp.exp(sp.exp(sp.exp(100 * m))))",
@@ -627,3 +647,96 @@ def test_a_class_in_nbgraders_layout_through_the_cli(ref_dir, reference_nb, tmp_
     captured = capsys.readouterr()
     assert status == 2 and "no student's notebooks matched the reference" in captured.err
     assert "no notebook matched" in (tmp_path / "none.csv").read_text()
+
+
+# ---- hidden inputs that must not leak, answers that must not fool or stop the comparison ---------------
+def _hidden_inputs(seed) -> list:
+    """The toy's hidden inputs of ex00_2 for a seed, as its hidden check draws them."""
+    import numpy as np
+
+    return [float(x) for x in np.random.default_rng(seed).uniform(-3, 3, 5)]
+
+
+def test_hidden_inputs_never_reach_the_feedback_and_positive_symbols_hide_no_sign(grader, reference_nb, tmp_path):
+    # ex00_2 records the hidden inputs in a file and kills its kernel with an exit code made of them; in
+    # the rerun that follows, ex00_1's cell makes `print` (called by the given cell after ex00_2) raise
+    # them, and ex00_3's cell raises them: every route of issue 25's lookup-table cheat, in one submission
+    nb = toys.replace_exercise(reference_nb, "ex00_1", toys.header("ex00_1") + (
+        "\nimport builtins, os\n_print = builtins.print\ndef _raising(*a, **k):\n"
+        "    if os.path.exists('seen.txt'):\n        raise ValueError(open('seen.txt').read())\n    _print(*a, **k)\n"
+        "builtins.print = _raising\ny = 2 * x0\n"))
+    nb = toys.replace_exercise(nb, "ex00_2", toys.header("ex00_2") + (
+        "\nimport os\nimport numpy as np\ndef f(v):\n    v = [float(x) for x in np.ravel(v)]\n"
+        "    if v == [1.0, 2.0]:\n        return np.array([1.0, 4.0])\n"
+        "    open('seen.txt', 'w').write(repr(v))\n    os._exit(int(abs(v[0]) * 80) + 1)\n"))
+    nb = toys.replace_exercise(nb, "ex00_3", toys.header("ex00_3") + (
+        "\nimport os\nif os.path.exists('seen.txt'):\n    raise ValueError(open('seen.txt').read())\nbig = z > 3\n"))
+    # a sign error that symbols declared positive would hide: |sin v| / sin v is 1 for 0 < v < pi
+    nb = toys.replace_exercise(nb, "ex00_4", toys.header("ex00_4") + (
+        "\nimport sympy as sp\nm, v = sp.symbols('m v', positive=True)\nK = m * v**2 * sp.Abs(sp.sin(v)) / sp.sin(v) / 2\n"))
+    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
+    res = results(report)
+    text = report.feedback() + report.table() + json.dumps(report.to_json())
+    inputs = _hidden_inputs(res["ex00_2"].seed)
+    for x in inputs:
+        assert f"{x:.4f}"[:-1] not in text, (x, text)
+    assert str(int(abs(inputs[0]) * 80) + 1) not in res["ex00_2"].reason
+    assert res["ex00_2"].result == "FAIL" and "died" in res["ex00_2"].reason, report.table()
+    assert "restarted 1 time" in " ".join(report.notebooks[0].notes), report.notebooks[0].notes
+    assert res["ex00_4"].result == "FAIL" and "not equal" in res["ex00_4"].reason, report.table()
+    # what the cells before the hidden check gave comes from the run before it: the rerun's errors are dropped
+    assert res["ex00_1"].result == res["ex00_3"].result == res["ex00_6"].result == "pass", report.table()
+    assert not any("given code cell" in n for n in report.notebooks[0].notes), report.notebooks[0].notes
+
+
+_BOUNDS_SCRIPT = r"""
+import json, resource, sys
+from course_lib.grading import Grader
+ref_dir, cache, folder = sys.argv[1:4]
+g = Grader(ref_dir, secret="s3cret", cell_timeout=30, notebook_timeout=300, interrupt_grace=2, cache_dir=cache,
+           jobs=1, compare_timeout=5)
+g.prepare([("alice", folder)])
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+report = g.grade(folder, "alice", prepared=True)
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"grow_kb": after - before, "report": report.to_json()}))
+"""
+
+
+def test_side_files_change_the_inputs_answers_cannot_stop_the_comparison_and_payloads_are_bounded(
+        grader, reference_nb, ref_dir, tmp_path):
+    import subprocess
+    import sys
+
+    # ex00_2 answers from a table computed at home for the seed its cells alone would give
+    folder = tmp_path / STUDENT
+    nb = toys.replace_exercise(reference_nb, "ex00_2", toys.header("ex00_2") + (
+        "\nimport json\nimport numpy as np\n_table = json.load(open('answers.json'))\ndef f(v):\n"
+        "    return np.asarray(_table.get(repr([round(float(x), 9) for x in np.ravel(v)]), [1.0, 4.0]))\n"))
+    # ex00_4: an answer of 150 characters that takes sympy forever to evaluate
+    nb = toys.replace_exercise(nb, "ex00_4", toys.header("ex00_4") + (
+        "\nimport sympy as sp\nm, v = sp.symbols('m v')\nP = sp.Pow\n"
+        "K = sp.sin(sp.Mul(m, P(P(P(sp.Float('1e15'), 64, evaluate=False), 64, evaluate=False), 64, evaluate=False),"
+        " evaluate=False), evaluate=False)\n"))
+    # ex00_3: a forged hand-over of 100 MB
+    nb = toys.replace_exercise(nb, "ex00_3", toys.header("ex00_3") + (
+        "\nfrom IPython.display import display\nfrom course_lib.exercises import HANDOVER_MIME\n"
+        "_n = 20_000_000\ndisplay({HANDOVER_MIME: {'id': 'ex00_3', 'part': 'visible', 'answer': "
+        "{'t': 'array', 'shape': [_n], 'data': [0.0] * _n}}}, raw=True)\ndel _n\nbig = z > 3\n"))
+    toys.write(nb, folder / toys.NAME)
+    (folder / "answers.json").write_text("{}")
+    seed_without = grading.hidden_seed("s3cret", STUDENT, "ex00_2", grading.submission_digest(_code_cells(folder, ref_dir)))
+    table = {repr([round(x, 9) for x in _hidden_inputs(seed_without)]): [x * x for x in _hidden_inputs(seed_without)]}
+    (folder / "answers.json").write_text(json.dumps(table))
+    r = subprocess.run([sys.executable, "-c", _BOUNDS_SCRIPT, str(ref_dir), str(tmp_path / "cache"), str(folder)],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    report = grading.StudentReport.from_json(out["report"])
+    res = results(report)
+    assert res["ex00_2"].seed != seed_without
+    assert res["ex00_2"].result == "FAIL" and "hidden inputs" in res["ex00_2"].reason, report.table()
+    assert res["ex00_4"].result == "FAIL" and "could not be compared in 5 s" in res["ex00_4"].reason, report.table()
+    assert res["ex00_3"].result == "pass", report.table()          # the forged payload dropped, the check read
+    assert out["grow_kb"] < 150 * 1024, out["grow_kb"]             # the payload alone is 100 MB of text
+    assert res["ex00_1"].result == res["ex00_6"].result == "pass", report.table()

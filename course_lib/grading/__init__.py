@@ -27,11 +27,11 @@ from pathlib import Path
 
 from . import classroom
 from .course import CourseFolder, CourseNotFoundError, course_folder, package_dir, staged_output
-from .grader import Grader, GradingSetupError, StudentReport, hidden_seed
+from .grader import Grader, GradingSetupError, StudentReport, hidden_seed, submission_digest
 from .notebook import NotebookError, read_reference, release_notebook
 
 __all__ = ["notebook_dir", "course_folder", "CourseNotFoundError", "release", "grade", "update_keys", "Grader", "GradingSetupError", "StudentReport",
-           "hidden_seed", "add_commands", "main", "ReleaseError", "classroom"]
+           "hidden_seed", "submission_digest", "add_commands", "main", "ReleaseError", "classroom"]
 
 
 class ReleaseError(RuntimeError):

@@ -3,17 +3,29 @@
 Nothing from a kernel is trusted: a hand-over is JSON data (numbers, yes/no, a sympy ``srepr`` string),
 read by :func:`decode` with limits on size, and a sympy string is rebuilt by :func:`parse_sympy` from a
 whitelist of node types (never ``eval`` or ``sympify`` on raw text).  :func:`compare` gives a verdict and
-a reason that never contains the expected value.
+a reason that never contains the expected value; a symbolic answer is compared in the reference's symbols
+(the student's assumptions such as ``positive=True`` dropped) at points of both signs.
+
+A sympy expression can take any time to build or evaluate (``sin`` of a float with a million digits):
+the grader compares through a :class:`Comparer`, a worker process (this file run as a script) with a
+memory limit and a wall-clock limit per comparison, killed and replaced when it overruns.
 """
 from __future__ import annotations
 
 import ast
 import hashlib
+import json
 import math
+import os
+import select
+import subprocess
+import sys
+import threading
+import weakref
 
 import numpy as np
 
-__all__ = ["AnswerError", "decode", "parse_sympy", "compare"]
+__all__ = ["AnswerError", "ComparisonLimitError", "decode", "parse_sympy", "compare", "Comparer"]
 
 _MAX_SREPR = 200_000
 _MAX_NODES = 20_000
@@ -25,6 +37,10 @@ _MAX_DEPTH = 200
 
 class AnswerError(ValueError):
     """A hand-over that is not a readable answer."""
+
+
+class ComparisonLimitError(RuntimeError):
+    """A comparison that overran its time or memory limit (the message is the grader's own)."""
 
 
 def decode(payload) -> tuple[str, object]:
@@ -204,21 +220,37 @@ def _shape(shape) -> str:
     return f"shape {tuple(shape)}" if len(shape) else "a scalar"
 
 
-def _points(exercise_id: str, symbols, k: int, seed_text: str) -> list[dict]:
-    """k random points: magnitudes in [0.2, 2.5], either sign unless the symbol is declared nonnegative."""
+def _points(exercise_id: str, names, k: int, seed_text: str) -> list[dict]:
+    """k random points: magnitudes in [0.2, 2.5], every symbol negative at the first point, positive at
+    the second and of a random sign at the others, whatever its assumptions."""
     h = hashlib.sha256(f"course_lib-compare:{exercise_id}:{seed_text}".encode()).digest()
     rng = np.random.default_rng(int.from_bytes(h[:8], "big"))
-    syms = sorted(symbols, key=lambda s: s.name)
     out = []
-    for _ in range(k):
+    for j in range(k):
         point = {}
-        for s in syms:
+        for name in sorted(names):
             v = float(rng.uniform(0.2, 2.5))
-            if not (s.is_nonnegative or s.is_positive) and rng.random() < 0.5:
+            negative = rng.random() < 0.5
+            if j == 0 or (j > 1 and negative):
                 v = -v
-            point[s.name] = v
+            point[name] = v
         out.append(point)
     return out
+
+
+def _in_reference_symbols(ref, got):
+    """Both expressions with every symbol rebuilt from its name with the reference's assumptions: real
+    if the reference's symbol of that name is real, none otherwise (never the student's)."""
+    import sympy
+
+    real = {s.name for s in ref.free_symbols if s.is_real}
+    names = {s.name for s in (*ref.free_symbols, *got.free_symbols)}
+    fresh = {n: sympy.Symbol(n, real=True) if n in real else sympy.Symbol(n) for n in names}
+
+    def rebuilt(expr):
+        return expr.xreplace({s: fresh[s.name] for s in expr.free_symbols if isinstance(s, sympy.Symbol)})
+
+    return rebuilt(ref), rebuilt(got)
 
 
 def _evaluate(expr, point: dict):
@@ -243,8 +275,8 @@ def _compare_sympy(exercise_id, ref, got, rtol, atol, secret: str) -> tuple[bool
     extra = sorted(got_names - ref_names)
     if extra:
         return False, f"the answer uses symbols the model does not have: {', '.join(extra[:5])}"
-    symbols = {s.name: s for s in (*ref.free_symbols, *got.free_symbols)}.values()
-    for point in _points(exercise_id, symbols, 8, secret):
+    ref, got = _in_reference_symbols(ref, got)
+    for point in _points(exercise_id, ref_names | got_names, 8, secret):
         try:
             a, b = _evaluate(got, point), _evaluate(ref, point)
         except Exception:  # noqa: BLE001 - anything the student's expression does is a failure of the answer
@@ -289,3 +321,135 @@ def compare(exercise_id: str, ref_kind: str, ref, kind: str, got, *, rtol: float
     first = tuple(int(i) for i in np.argwhere(~close)[0]) if got.ndim else ()
     where = f", the first at index {first}" if got.ndim else ""
     return False, f"wrong value: {int((~close).sum())} of {close.size} entries differ{where} (rtol={rtol:g}, atol={atol:g})"
+
+
+# ----------------------------------------------------------------------------------------------------
+# Comparison in a worker process, with a memory and a time limit
+# ----------------------------------------------------------------------------------------------------
+def compare_payloads(request: dict) -> dict:
+    """Decode and compare one request's hand-overs: {"ok", "why"}, or {"reference_error"} if the
+    reference's own hand-over is unreadable."""
+    try:
+        rk, rv = decode(request["ref"])
+    except AnswerError as exc:
+        return {"reference_error": str(exc)}
+    try:
+        gk, gv = decode(request["got"])
+    except AnswerError as exc:
+        return {"ok": False, "why": f"your answer could not be read: {exc}"}
+    ok, why = compare(request["id"], rk, rv, gk, gv, rtol=float(request["rtol"]), atol=float(request["atol"]),
+                      secret=request["secret"])
+    return {"ok": bool(ok), "why": why}
+
+
+def _worker(memory: int) -> None:
+    """The comparison worker: JSON requests on stdin, one a line; a JSON answer a line on stdout."""
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+    import sympy  # noqa: F401 - imported before the first request, so that no comparison waits for it
+
+    out = sys.stdout
+    out.write("ready\n")
+    out.flush()
+    for line in sys.stdin:
+        try:
+            answer = compare_payloads(json.loads(line))
+        except MemoryError:
+            answer = {"ok": False, "why": "your answer is too large to compare"}
+        except Exception as exc:  # noqa: BLE001 - whatever the student's answer does, it fails that answer
+            answer = {"ok": False, "why": f"your answer could not be compared ({type(exc).__name__})"}
+        out.write(json.dumps(answer) + "\n")
+        out.flush()
+
+
+class Comparer:
+    """Compare hand-overs (:func:`compare_payloads`) in a worker process whose address space is at most
+    ``memory`` bytes, ``timeout`` seconds per comparison.
+
+    A comparison that overruns either limit kills the worker (the next comparison starts a new one) and
+    fails that answer: "could not be compared in N s".  Thread-safe (one comparison at a time).
+    """
+
+    def __init__(self, timeout: float = 30.0, memory: int = 2 * 2**30, startup_timeout: float = 120.0,
+                 command_wrapper=None):
+        if not timeout > 0:
+            raise ValueError(f"Comparer: timeout must be > 0 s, got {timeout!r}")
+        self.timeout = float(timeout)
+        self.memory = int(memory)
+        self.startup_timeout = float(startup_timeout)
+        self._wrap = command_wrapper or (lambda cmd: cmd)
+        self._proc = None
+        self._lock = threading.Lock()
+        self._finalizer = None
+
+    def _start(self):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        cmd = self._wrap([sys.executable, "-I", os.path.abspath(__file__), "--compare-worker", str(self.memory)])
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                env=env, text=True, bufsize=1)
+        self._finalizer = weakref.finalize(self, _stop, proc)
+        if self._read_line(proc, self.startup_timeout) != "ready":
+            self._finalizer()
+            raise RuntimeError("the answer comparison worker did not start")
+        self._proc = proc
+
+    @staticmethod
+    def _read_line(proc, timeout: float):
+        ready, _, _ = select.select([proc.stdout], [], [], timeout)
+        if not ready:
+            return None
+        line = proc.stdout.readline()
+        return line.strip() if line else None
+
+    def close(self) -> None:
+        with self._lock:
+            if self._finalizer is not None:
+                self._finalizer()
+            self._proc = None
+
+    def compare(self, exercise_id: str, ref_payload, got_payload, *, rtol: float, atol: float,
+                secret: str = "") -> tuple[bool, str]:
+        """(passed, reason); AnswerError if the reference's own hand-over is unreadable,
+        ComparisonLimitError if the comparison overran the time or memory limit."""
+        request = json.dumps({"id": exercise_id, "ref": ref_payload, "got": got_payload, "rtol": float(rtol),
+                              "atol": float(atol), "secret": secret})
+        with self._lock:
+            if self._proc is None or self._proc.poll() is not None:
+                self._start()
+            line = None
+            try:
+                self._proc.stdin.write(request + "\n")
+                self._proc.stdin.flush()
+                line = self._read_line(self._proc, self.timeout)
+            except (BrokenPipeError, OSError):
+                pass
+            if line is None:                       # over time, or the worker died (over memory)
+                self._finalizer()
+                self._proc = None
+                raise ComparisonLimitError(f"your answer could not be compared in {self.timeout:g} s "
+                                           "(or within its memory limit)")
+        answer = json.loads(line)
+        if "reference_error" in answer:
+            raise AnswerError(answer["reference_error"])
+        return bool(answer["ok"]), str(answer["why"])
+
+
+def _stop(proc) -> None:
+    try:
+        proc.kill()
+    except OSError:
+        pass
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        pass
+    for stream in (proc.stdin, proc.stdout):
+        try:
+            stream.close()
+        except OSError:
+            pass
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--compare-worker"]:
+    _worker(int(sys.argv[2]))

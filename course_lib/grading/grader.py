@@ -6,10 +6,11 @@ For every reference notebook the grader
    cells and hidden checks, with the student's exercise cells in their places;
 2. runs it in a sandboxed kernel (:mod:`.sandbox`, :mod:`.runner`), where each check hands its answer
    over as data;
-3. compares, in this process, each hand-over with the one the reference solution gave in a trusted
-   run of the same rebuilt notebook (:func:`expected_answers`, once per grading session and cached on
-   disk), hidden checks on inputs drawn from a seed made of the student id, the exercise id and the
-   instructor's secret.
+3. compares, in a bounded worker process (:class:`.answers.Comparer`), each hand-over with the one the
+   reference solution gave in a trusted run of the same rebuilt notebook (:func:`expected_answers`, once
+   per grading session and cached on disk), hidden checks (run last) on inputs drawn from a seed made of
+   the instructor's secret, the student id, the exercise id and everything of the submission the
+   student's code can read (:func:`submission_digest`).
 
 No verdict depends on anything the student's kernel prints: it only ever hands over answers.
 """
@@ -28,10 +29,10 @@ from pathlib import Path
 from . import answers as _answers
 from .lifetime import run_folder, supervised
 from .notebook import NotebookError, Reference, read_reference, read_submission, static_scan
-from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook
+from .runner import NotebookRun, SessionConfig, fresh_workdir, run_notebook, side_files
 
 __all__ = ["GradingSetupError", "NOTEBOOK_MISSING", "ExerciseResult", "NotebookResult", "StudentReport", "Grader",
-           "hidden_seed", "load_references", "printable", "DEFAULT_SECRET"]
+           "hidden_seed", "submission_digest", "load_references", "printable", "DEFAULT_SECRET"]
 
 DEFAULT_SECRET = "course_lib-default-secret"
 SECRET_ENV = "COURSE_LIB_GRADING_SECRET"
@@ -182,16 +183,33 @@ class StudentReport:
         return rep
 
 
-def hidden_seed(secret: str, student: str, exercise_id: str, answer: str = "") -> int:
-    """The seed of an exercise's hidden inputs for one student and one answer.
+def hidden_seed(secret: str, student: str, exercise_id: str, submission: str = "") -> int:
+    """The seed of an exercise's hidden inputs for one student and one submission.
 
-    Made of the instructor's secret, the student id, the exercise id and a hash of the student's answer
-    cell: a regrade of the same submission is identical, and an answer changed after seeing its hidden
-    results (an error message, a failure) gets new inputs.
+    Made of the instructor's secret, the student id, the exercise id and ``submission``, the
+    :func:`submission_digest` of everything the student's code can read: a regrade of the same
+    submission is identical, and a submission changed in any way after seeing its results (an answer
+    cell, a side file holding a table of answers) gets new inputs.
     """
-    digest = hashlib.sha256(" ".join(answer.split()).encode()).hexdigest()[:16] if answer else ""
-    h = hashlib.sha256(f"{secret}\x00{student}\x00{exercise_id}\x00{digest}".encode()).digest()
+    h = hashlib.sha256(f"{secret}\x00{student}\x00{exercise_id}\x00{submission}".encode()).digest()
     return int.from_bytes(h[:8], "big") % (2**63)
+
+
+def submission_digest(answers: dict, folder=None) -> str:
+    """A hash of what a notebook's run lets the student's code read: its exercise cells (``answers``:
+    exercise id -> cell source, whitespace not counted) and every file of the submission folder that
+    the kernel's working folder gets (:func:`.runner.side_files`); "" for nothing at all."""
+    if not answers and folder is None:
+        return ""
+    h = hashlib.sha256()
+    for i in sorted(answers):
+        h.update(f"cell\x00{i}\x00{' '.join(answers[i].split())}\x00".encode())
+    if folder is not None:
+        for p in side_files(folder):
+            data = p.read_bytes()
+            h.update(f"file\x00{p.relative_to(folder).as_posix()}\x00{len(data)}\x00".encode())
+            h.update(data)
+    return h.hexdigest()[:32]
 
 
 def printable(text: str) -> str:
@@ -273,7 +291,8 @@ class Grader:
 
     def __init__(self, reference_dir, *, only=None, secret: str | None = None, sandbox: bool = True,
                  cell_timeout: float = 120.0, notebook_timeout: float = 600.0, memory_limit: int = 4 * 2**30,
-                 cache_dir=None, jobs: int | None = None, session_factory=None, interrupt_grace: float = 5.0):
+                 cache_dir=None, jobs: int | None = None, session_factory=None, interrupt_grace: float = 5.0,
+                 compare_timeout: float = 30.0, compare_memory: int = 2 * 2**30):
         try:
             run_folder()        # this run's temporary folder; removes those of killed runs
         except RuntimeError as exc:
@@ -316,24 +335,27 @@ class Grader:
         self._lock = threading.Lock()
         self._durations_lock = threading.Lock()
         self._ref_locks = {r.name: threading.Lock() for r in self.references}
+        self.comparer = _answers.Comparer(timeout=compare_timeout, memory=compare_memory, command_wrapper=supervised)
 
     # ---- trusted runs -----------------------------------------------------------------------------
-    def _answer_seeds(self, ref: Reference, student: str, answers: dict) -> dict:
-        """Exercise id -> the hidden seed of this student's answer (exercise cell source) to it."""
-        return {e.id: hidden_seed(self.secret, student, e.id, answers.get(e.id, ""))
-                for e in ref.exercises.values() if e.hidden}
+    def _answer_seeds(self, ref: Reference, student: str, answers: dict, folder=None) -> dict:
+        """Exercise id -> the hidden seed of this student's submission (its exercise cells, side files)."""
+        code = {i: src for i, src in answers.items() if i in ref.exercises and not ref.exercises[i].manual}
+        digest = submission_digest(code, folder)
+        return {e.id: hidden_seed(self.secret, student, e.id, digest) for e in ref.exercises.values() if e.hidden}
 
     def _student_seeds(self, ref: Reference, student: str, folder) -> dict:
         answers = {}
         if folder is not None:
-            path = _notebook_path(Path(folder), ref.name)
+            folder = _submission_folder(Path(folder))
+            path = _notebook_path(folder, ref.name)
             if path is not None:
                 try:
                     sub = read_submission(path, ref)
                     answers = {i: c[0] for i, c in sub.answers.items() if len(c) == 1}
                 except NotebookError:
                     pass
-        return self._answer_seeds(ref, student, answers)
+        return self._answer_seeds(ref, student, answers, folder)
 
     def _seeds(self, ref: Reference, students) -> dict:
         out: dict = {}
@@ -487,7 +509,7 @@ class Grader:
                              f"(added cells, or edits to given cells): cells {', '.join(str(k + 1) for k in sub.unused[:20])}")
         if sub.unknown_ids:
             res.notes.append(f"unknown exercise ids in your notebook (ignored): {', '.join(sorted(set(sub.unknown_ids)))}")
-        seeds = {i: [s] for i, s in self._answer_seeds(ref, student, answers).items()}
+        seeds = {i: [s] for i, s in self._answer_seeds(ref, student, answers, student_dir).items()}
         auto_answers = {i: s for i, s in answers.items() if not ref.exercises[i].manual}
         with tempfile.TemporaryDirectory(prefix="course-grade-", dir=run_folder()) as tmp:
             wd = fresh_workdir(tmp, student_dir)
@@ -533,19 +555,18 @@ class Grader:
                 return False, f"the check handed over {len(got)} answers where {len(refs)} were expected"
             for k, (r, g) in enumerate(zip(refs, got)):
                 try:
-                    rk, rv = _answers.decode(r["answer"])
+                    ok, why = self.comparer.compare(ex.id, r["answer"], g.get("answer") if isinstance(g, dict) else None,
+                                                    rtol=float(r["rtol"]), atol=float(r["atol"]),
+                                                    secret=f"{self.secret}:{seed}")
                 except _answers.AnswerError as exc:
                     raise GradingSetupError(f"{ex.id}: the reference's answer is unreadable: {exc}") from None
-                try:
-                    gk, gv = _answers.decode(g.get("answer") if isinstance(g, dict) else None)
-                except _answers.AnswerError as exc:
-                    return False, f"your answer could not be read: {exc}"
-                ok, why = _answers.compare(ex.id, rk, rv, gk, gv, rtol=float(r["rtol"]), atol=float(r["atol"]),
-                                           secret=f"{self.secret}:{seed}")
-                if not ok:
-                    if part == "hidden":
-                        return False, f"on the hidden inputs: {why}"
-                    return False, why
+                except _answers.ComparisonLimitError as exc:
+                    return False, str(exc)
+                if ok:
+                    continue
+                if part == "hidden":                # the answer may encode the hidden inputs: no details
+                    return False, "wrong on the hidden inputs (details withheld, as the inputs are)"
+                return False, why
         return True, ""
 
     def grade(self, student_dir, student: str | None = None, *, prepared: bool = False,
@@ -559,9 +580,7 @@ class Grader:
         student = student or student_dir.name
         if not student_dir.is_dir():
             raise GradingSetupError(f"submission folder {str(student_dir)!r} does not exist")
-        nested = student_dir / "notebooks"
-        if not any(student_dir.glob("*.ipynb")) and not nested.is_symlink() and any(nested.glob("*.ipynb")):
-            student_dir = nested                               # a whole student course was handed in
+        student_dir = _submission_folder(student_dir)
         if not any(student_dir.glob("*.ipynb")) and not allow_empty:
             raise GradingSetupError(f"no notebooks (*.ipynb) in {str(student_dir)!r}")
         names = {r.name for r in self.references}
@@ -589,6 +608,14 @@ def _write_json(path: Path, data) -> None:
     tmp = path.with_suffix(f".{threading.get_ident()}.tmp")
     tmp.write_text(json.dumps(data, sort_keys=True))
     tmp.replace(path)
+
+
+def _submission_folder(folder: Path) -> Path:
+    """Where a submission's notebooks are: ``folder``, or its ``notebooks/`` (a whole student course)."""
+    nested = folder / "notebooks"
+    if not any(folder.glob("*.ipynb")) and not nested.is_symlink() and any(nested.glob("*.ipynb")):
+        return nested
+    return folder
 
 
 def _notebook_path(folder: Path, name: str):

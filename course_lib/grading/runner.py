@@ -4,6 +4,14 @@ A fault costs one exercise, not the notebook: a cell that times out or kills its
 exercise it belongs to (an exercise cell, its check, its hidden checks; a given cell that dies is
 charged to the last exercise before it), and the notebook is run again from the start in a fresh
 kernel with that exercise's cell replaced by its stub, so the other exercises are still graded.
+
+Hidden checks run last, after every other cell, each with its exercise's not-allowed list set again:
+once the student's code has been called on hidden inputs it may hold them, so nothing the kernel says
+after that reaches the feedback as text.  A hidden check's error is reported by its type (a built-in
+exception's name, or "an exception") and a dead kernel without its exit code; when a hidden check
+faults, the rerun (which shares the working folder, where the inputs may have been written) only
+runs the remaining hidden checks for their answers: what the other cells gave is taken from the
+run before the first hidden check, and the rerun's own errors and outputs of those cells are dropped.
 """
 from __future__ import annotations
 
@@ -17,7 +25,7 @@ from pathlib import Path
 from ..exercises import HANDOVER_MIME
 from .notebook import Reference, rebuild
 
-__all__ = ["NotebookRun", "run_notebook", "SessionConfig"]
+__all__ = ["NotebookRun", "run_notebook", "SessionConfig", "side_files", "fresh_workdir", "error_type"]
 
 
 @dataclass
@@ -48,6 +56,10 @@ class NotebookRun:
     restarts: int = 0
 
 
+#: The most hand-overs kept of one cell's run (a check hands over one; more is a failure either way).
+MAX_HANDOVERS_PER_CELL = 2
+
+
 def _handovers(outputs) -> list:
     out = []
     for msg in outputs:
@@ -64,19 +76,53 @@ def _handovers(outputs) -> list:
     return out
 
 
-def _reason(r, role: str) -> str:
+def error_type(ename) -> str:
+    """An exception's class name as the feedback may show it after a hidden check: a built-in
+    exception's name, else "an exception" (a class made at run time could be named after the inputs)."""
+    import builtins
+
+    found = getattr(builtins, str(ename), None) if str(ename).isidentifier() else None
+    return str(ename) if isinstance(found, type) and issubclass(found, BaseException) else "an exception"
+
+
+def _reason(r, role: str, tainted: bool = False) -> str:
+    """What went wrong in a cell, for the feedback; ``tainted``: after a hidden check, no text of the kernel."""
     if r.status == "error":
         what = {"exercise": "your cell", "check": "the check", "hidden": "a hidden check"}.get(role, "the cell")
         if role == "hidden":                 # the message could carry the hidden inputs: the type only
-            return f"{what} raised {r.ename} (on inputs you do not see)"
+            return f"{what} raised {error_type(r.ename)} (on inputs you do not see)"
         return f"{what} raised {r.ename}: {r.evalue}".rstrip(": ")
+    if tainted or role == "hidden":          # an exit code or signal chosen by the code is a message too
+        return {"timeout": "timed out", "died": "the kernel died"}.get(r.status, r.status)
     return r.reason or r.status
 
 
-def _keep(out: dict) -> bool:
-    """Keep only answer hand-overs of a cell's outputs."""
-    return out.get("msg_type") in ("display_data", "execute_result", "update_display_data") and \
-        HANDOVER_MIME in (out.get("data") or {})
+# A hidden check runs, at the end, on the names the notebook had where the check stands (a later cell
+# may rebind a helper the student's function calls): the namespace is noted there, and put back
+# before the check (a function's globals are that same namespace, so it sees the noted names).
+_NOTE_NAMESPACE = ("get_ipython().__dict__.setdefault('_course_lib_namespaces', {{}})[{k}] = "
+                   "dict(get_ipython().user_ns)")
+_BACK_TO_NAMESPACE = ("(lambda ip: ip.user_ns.clear() or ip.user_ns.update(ip._course_lib_namespaces[{k}]))"
+                      "(get_ipython())")
+
+
+def _records(cell_errors: dict, given_errors: list, handovers: dict) -> tuple:
+    """A copy of what a run's cells gave."""
+    return dict(cell_errors), list(given_errors), {k: list(v) for k, v in handovers.items()}
+
+
+def _keeper():
+    """An output filter keeping only answer hand-overs, at most MAX_HANDOVERS_PER_CELL of them."""
+    kept = []
+
+    def keep(out: dict) -> bool:
+        if out.get("msg_type") not in ("display_data", "execute_result", "update_display_data") or \
+                HANDOVER_MIME not in (out.get("data") or {}) or len(kept) >= MAX_HANDOVERS_PER_CELL:
+            return False
+        kept.append(True)
+        return True
+
+    return keep
 
 
 def _kernel_call(session, call: str, timeout: float):
@@ -89,7 +135,7 @@ def _run(session, code: str, timeout: float):
     from .sandbox import CellResult
 
     try:
-        return session.run(code, timeout, output_filter=_keep)
+        return session.run(code, timeout, output_filter=_keeper())
     except Exception as exc:  # noqa: BLE001 - malformed or replayed messages from a student's kernel
         try:
             session.shutdown()
@@ -127,12 +173,24 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
     stubbed: set = set()
     faults: dict = {}
     attempts = 0
+    tainted = False                 # a hidden check has run (in this kernel, or before a rerun in this folder)
+    carried = None                  # what the cells before the hidden checks gave, when a hidden check faulted
     while True:
         attempts += 1
         run = NotebookRun(faults=dict(faults), restarts=attempts - 1)
+        if carried is not None:     # a rerun only for the remaining hidden checks: the rest is known, untainted
+            run.cell_errors, run.given_errors, run.handovers = _records(*carried)
+        before_hidden = None
         cells = rebuild(reference, answers, stubbed)
+        # every cell in order, a hidden check only noting the namespace where it stands; the hidden checks last
+        plan = [(k, "note" if c.role == "hidden" else "run") for k, c in enumerate(cells)]
+        plan += [(k, "run") for k, c in enumerate(cells) if c.role == "hidden"]
         fault = None
         session = session_factory(workdir, config, kenv)
+
+        def guard(call: str):
+            return _kernel_call(session, call, min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+
         try:
             try:
                 session.start()
@@ -141,20 +199,33 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                 run.seconds = time.monotonic() - t_start
                 return run
             last_exercise = None
-            last_check = {c.exercise: k for k, c in enumerate(cells) if c.role in ("check", "hidden")}
-            for k, cell in enumerate(cells):
+            last_check = {c.exercise: k for k, c in enumerate(cells) if c.role == "check"}
+            for k, step in plan:
+                cell = cells[k]
+                if step == "note" or cell.role == "hidden":
+                    r = _run(session, (_NOTE_NAMESPACE if step == "note" else _BACK_TO_NAMESPACE).format(k=k),
+                             min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+                    if r.status in ("timeout", "died"):
+                        fault = (cell.exercise, _reason(r, cell.role, tainted))
+                        break
+                    if step == "note":
+                        continue
+                names = reference.exercises[cell.exercise].forbidden if cell.exercise else ()
                 if cell.role == "exercise":
                     last_exercise = cell.exercise
-                    names = reference.exercises[cell.exercise].forbidden
-                    if names:
-                        r = _kernel_call(session, f"_forbid({cell.exercise!r}, {list(names)!r})",
-                                         min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
-                        if r.status != "ok":
-                            run.error = f"could not set up the not-allowed list of {cell.exercise}: {r.reason}"
-                            break
+                if cell.role in ("exercise", "hidden") and names:
+                    r = guard(f"_forbid({cell.exercise!r}, {list(names)!r})")
+                    if r.status != "ok":
+                        why = "it failed after a hidden check" if tainted else r.reason
+                        run.error = f"could not set up the not-allowed list of {cell.exercise}: {why}"
+                        break
                 runs = [(None, cell.source)]
                 if cell.role == "hidden":
+                    if before_hidden is None:
+                        before_hidden = _records(run.cell_errors, run.given_errors, run.handovers)
+                    tainted = True
                     runs = [(s, cell.source) for s in seeds.get(cell.exercise, [0])]
+                record = carried is None or cell.role == "hidden"
                 for seed, source in runs:
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
@@ -170,7 +241,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                             run.cell_errors.setdefault(cell.exercise, _reason(r, "hidden"))
                             continue
                     r = _run(session, source, min(config.cell_timeout, deadline - time.monotonic()))
-                    got = _handovers(r.outputs)
+                    got = _handovers(r.outputs) if record else []
                     for payload in got:
                         ok = (isinstance(payload, dict) and cell.role in ("check", "hidden")
                               and payload.get("id") == cell.exercise
@@ -180,7 +251,9 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                             continue
                         key = (cell.exercise, payload["part"], seed)
                         run.handovers.setdefault(key, []).append(payload)
-                    if r.status == "error":
+                    if r.status == "error" and not record:
+                        pass
+                    elif r.status == "error":
                         if cell.role in ("exercise", "check", "hidden"):
                             run.cell_errors.setdefault(cell.exercise, _reason(r, cell.role))
                         else:
@@ -188,22 +261,23 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                             run.given_errors.append(f"given code cell {k + 1}{after} raised {r.ename}: {r.evalue}"[:300])
                     elif r.status in ("timeout", "died"):
                         culprit = cell.exercise if cell.role != "given" else last_exercise
-                        what = _reason(r, cell.role)
+                        what = _reason(r, cell.role, tainted)
                         if cell.role == "given":
                             what = f"a given cell after your exercise: {what}"
                         fault = (culprit, what)
                         break
                 if fault is not None or run.error is not None:
                     break
-                if cell.exercise and reference.exercises[cell.exercise].forbidden and (
-                        last_check.get(cell.exercise, k) == k and cell.role != "given"):
-                    _kernel_call(session, "_allow()", min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+                if names and (cell.role == "hidden" or (cell.role != "given" and last_check.get(cell.exercise, k) == k)):
+                    guard("_allow()")
         finally:
             session.shutdown()
         if fault is None or run.error is not None:
             run.seconds = time.monotonic() - t_start
             return run
         culprit, why = fault
+        if carried is None and before_hidden is not None:
+            carried = before_hidden
         if culprit is None or culprit in stubbed:
             run.error = f"a given cell failed: {why}"
             run.seconds = time.monotonic() - t_start
@@ -212,18 +286,27 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
         stubbed.add(culprit)
 
 
-def fresh_workdir(parent, submission_dir=None, max_bytes: int = 50 * 2**20) -> Path:
+def side_files(submission_dir, max_bytes: int = 50 * 2**20) -> list[Path]:
+    """The files of a submission its kernel sees (every file but the notebooks and symbolic links, in
+    name order, until ``max_bytes``): what :func:`fresh_workdir` copies and the hidden seed covers."""
+    out, total = [], 0
+    src = Path(submission_dir)
+    for p in sorted(src.rglob("*")):
+        if p.is_symlink() or not p.is_file() or p.suffix == ".ipynb":
+            continue
+        total += p.stat().st_size
+        if total > max_bytes:
+            break
+        out.append(p)
+    return out
+
+
+def fresh_workdir(parent, submission_dir=None) -> Path:
     """A throwaway working folder under ``parent``, holding a copy of the submission's other files."""
     wd = Path(tempfile.mkdtemp(prefix="work-", dir=parent))
     if submission_dir is not None:
-        total = 0
         src = Path(submission_dir)
-        for p in sorted(src.rglob("*")):
-            if p.is_symlink() or not p.is_file() or p.suffix == ".ipynb":
-                continue
-            total += p.stat().st_size
-            if total > max_bytes:
-                break
+        for p in side_files(src):
             target = wd / p.relative_to(src)
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(p, target)

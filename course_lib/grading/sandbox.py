@@ -57,6 +57,14 @@ _PASS_ENV = ("PYTHONPATH", "LANG", "LC_ALL", "TZ", "OMP_NUM_THREADS", "OPENBLAS_
              "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 _PRIVATE_TMP = "/tmp"          # the sandbox's own tmpfs
 _TMPFS_BYTES = 2**30           # tmpfs pages are memory outside RLIMIT_AS: cap /tmp and /dev/shm
+#: The largest message decoded from a kernel [bytes]: a larger one is dropped unread (a hand-over holds at
+#: most 10**6 numbers), so that a forged payload cannot fill the grader's memory with its decoded form.
+MAX_MESSAGE_BYTES = 32 * 2**20
+#: The largest message part received at all: ZeroMQ resets a connection that sends a larger one before
+#: allocating anything for it (that kernel's later messages may be lost: its exercises fail).
+_MAX_FRAME_BYTES = 8 * MAX_MESSAGE_BYTES
+#: How long a reply may wait for its "idle" status, which a reset connection can lose [s].
+_IDLE_GRACE = 2.0
 _MAX_SOCKET_DIR = 96           # the sockets are <this folder>/s-<n>: 107 bytes at most in all
 # Runs as the first process (inside the sandbox when there is one): copy the numba cache to a
 # writable private folder, set the memory limit, then become the kernel.
@@ -297,6 +305,7 @@ class KernelSession:
                 self._proc = subprocess.Popen(cmd, cwd=self.workdir, env=env, stdin=subprocess.DEVNULL,
                                               stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
             self._context = zmq.Context()
+            self._context.setsockopt(zmq.MAXMSGSIZE, _MAX_FRAME_BYTES)       # every socket of this client
             self._client = BlockingKernelClient(connection_file=conn, context=self._context)
             self._client.load_connection_file()
             self._client.start_channels(hb=False, stdin=False, control=False)
@@ -340,10 +349,15 @@ class KernelSession:
 
     @staticmethod
     def _drain(channel, timeout: float) -> list:
+        """The messages waiting on a channel (those over MAX_MESSAGE_BYTES dropped before decoding)."""
         out = []
         if channel.socket.poll(int(timeout * 1000)):
             while channel.socket.poll(0):
-                out.append(channel.get_msg(timeout=0))
+                frames = channel.socket.recv_multipart(copy=False)
+                if sum(len(f) for f in frames) > MAX_MESSAGE_BYTES:
+                    continue
+                _ident, parts = channel.session.feed_identities(frames, copy=False)
+                out.append(channel.session.deserialize(parts, copy=False))
         return out
 
     def _find_kernel_pid(self) -> int:
@@ -425,12 +439,12 @@ class KernelSession:
             return CellResult("died", reason="kernel is not running")
         msg_id = self._client.execute(code, silent=False, store_history=True, allow_stdin=False,
                                       stop_on_error=False)
-        outputs, reply, idle = [], None, False
+        outputs, reply, idle, replied = [], None, False, 0.0
         deadline, timed_out = t0 + timeout, False
         poller = zmq.Poller()
         for ch in (self._client.shell_channel, self._client.iopub_channel):
             poller.register(ch.socket, zmq.POLLIN)
-        while not (reply is not None and idle):
+        while not (reply is not None and (idle or time.monotonic() > replied + _IDLE_GRACE)):
             now = time.monotonic()
             if now >= deadline:
                 if timed_out:                      # no answer to SIGINT within the grace time
@@ -454,7 +468,7 @@ class KernelSession:
                         outputs.append(out)
             for msg in self._drain(self._client.shell_channel, 0.0):
                 if msg["parent_header"].get("msg_id") == msg_id:
-                    reply = msg["content"]
+                    reply, replied = msg["content"], time.monotonic()
         duration = time.monotonic() - t0
         if timed_out:
             return CellResult("timeout", outputs=outputs, duration=duration,
