@@ -738,5 +738,6 @@ def test_side_files_change_the_inputs_answers_cannot_stop_the_comparison_and_pay
     assert res["ex00_2"].result == "FAIL" and "hidden inputs" in res["ex00_2"].reason, report.table()
     assert res["ex00_4"].result == "FAIL" and "could not be compared in 5 s" in res["ex00_4"].reason, report.table()
     assert res["ex00_3"].result == "pass", report.table()          # the forged payload dropped, the check read
-    assert out["grow_kb"] < 150 * 1024, out["grow_kb"]             # the payload alone is 100 MB of text
+    # the 100 MB arrive once as bytes and are dropped undecoded (about 90 MB measured; decoded: over 1 GB)
+    assert out["grow_kb"] < 300 * 1024, out["grow_kb"]
     assert res["ex00_1"].result == res["ex00_6"].result == "pass", report.table()

@@ -343,10 +343,23 @@ def compare_payloads(request: dict) -> dict:
 
 
 def _worker(memory: int) -> None:
-    """The comparison worker: JSON requests on stdin, one a line; a JSON answer a line on stdout."""
+    """The comparison worker: JSON requests on stdin, one a line; a JSON answer a line on stdout.
+
+    It ends when its grader does: at the end of its input, or (in a comparison) when a watchdog thread
+    sees that its parent process is gone.
+    """
     import resource
+    import time
 
     resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+    parent = os.getppid()
+
+    def watchdog():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watchdog, daemon=True).start()
     import sympy  # noqa: F401 - imported before the first request, so that no comparison waits for it
 
     out = sys.stdout
@@ -371,21 +384,19 @@ class Comparer:
     fails that answer: "could not be compared in N s".  Thread-safe (one comparison at a time).
     """
 
-    def __init__(self, timeout: float = 30.0, memory: int = 2 * 2**30, startup_timeout: float = 120.0,
-                 command_wrapper=None):
+    def __init__(self, timeout: float = 30.0, memory: int = 2 * 2**30, startup_timeout: float = 120.0):
         if not timeout > 0:
             raise ValueError(f"Comparer: timeout must be > 0 s, got {timeout!r}")
         self.timeout = float(timeout)
         self.memory = int(memory)
         self.startup_timeout = float(startup_timeout)
-        self._wrap = command_wrapper or (lambda cmd: cmd)
         self._proc = None
         self._lock = threading.Lock()
         self._finalizer = None
 
     def _start(self):
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        cmd = self._wrap([sys.executable, "-I", os.path.abspath(__file__), "--compare-worker", str(self.memory)])
+        cmd = [sys.executable, "-I", os.path.abspath(__file__), "--compare-worker", str(self.memory)]
         proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                 env=env, text=True, bufsize=1)
         self._finalizer = weakref.finalize(self, _stop, proc)

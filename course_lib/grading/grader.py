@@ -335,7 +335,7 @@ class Grader:
         self._lock = threading.Lock()
         self._durations_lock = threading.Lock()
         self._ref_locks = {r.name: threading.Lock() for r in self.references}
-        self.comparer = _answers.Comparer(timeout=compare_timeout, memory=compare_memory, command_wrapper=supervised)
+        self.comparer = _answers.Comparer(timeout=compare_timeout, memory=compare_memory)
 
     # ---- trusted runs -----------------------------------------------------------------------------
     def _answer_seeds(self, ref: Reference, student: str, answers: dict, folder=None) -> dict:

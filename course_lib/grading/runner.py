@@ -102,8 +102,8 @@ def _reason(r, role: str, tainted: bool = False) -> str:
 # before the check (a function's globals are that same namespace, so it sees the noted names).
 _NOTE_NAMESPACE = ("get_ipython().__dict__.setdefault('_course_lib_namespaces', {{}})[{k}] = "
                    "dict(get_ipython().user_ns)")
-_BACK_TO_NAMESPACE = ("(lambda ip: ip.user_ns.clear() or ip.user_ns.update(ip._course_lib_namespaces[{k}]))"
-                      "(get_ipython())")
+_BACK_TO_NAMESPACE = ("(lambda ip, noted: ip.user_ns.clear() or ip.user_ns.update(noted))"
+                      "(get_ipython(), get_ipython()._course_lib_namespaces[{k}])")
 
 
 def _records(cell_errors: dict, given_errors: list, handovers: dict) -> tuple:
