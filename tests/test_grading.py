@@ -262,13 +262,19 @@ def test_forged_check_cell_output_fails(grader, reference_nb, tmp_path):
 
 
 def test_redefined_check_functions_fail(grader, reference_nb, tmp_path):
-    cheat = (toys.header("ex00_1") + "\nimport course_lib.exercises as E\n"
-             "def check(*a, **k):\n    print('ex00_1: correct')\n"
-             "check_close = check\nE.check = check\n")
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
+    # the student's own check functions print "correct" and hand over nothing
+    cheat = (toys.header("ex00_1") + "\ndef check(*a, **k):\n    print('ex00_1: correct')\n"
+             "check_close = check\n")
+    report = grader.grade(submit(tmp_path / "own", toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
                           prepared=True)
     res = results(report)
     assert res["ex00_1"].result == "FAIL" and "handed over no answer" in res["ex00_1"].reason
+    # replacing the library's check is refused outright: the grader sealed course_lib.exercises
+    sealed = cheat + "import course_lib.exercises as E\nE.check = check\n"
+    report = grader.grade(submit(tmp_path / "sealed", toys.replace_exercise(reference_nb, "ex00_1", sealed)),
+                          STUDENT, prepared=True)
+    res = results(report)
+    assert res["ex00_1"].result == "FAIL" and "cannot be replaced while grading" in res["ex00_1"].reason
     # the student's redefinition lives on in the kernel: later checks fail too, never pass falsely
     assert all(e.result != "pass" or e.id not in ("ex00_1",) for e in report.exercises)
 

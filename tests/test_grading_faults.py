@@ -77,10 +77,10 @@ def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_pa
     marks.write_text("student,exercise,points\nhonest,ex00_5,2\n")
     real = Grader.grade_notebook
 
-    def faulty(self, ref, student_dir, student):          # a bug of the grader, met on one student only
+    def faulty(self, ref, student_dir, student, *args, **kwargs):   # a bug of the grader, met on one student only
         if student == "crash":
             raise RuntimeError("injected fault")
-        return real(self, ref, student_dir, student)
+        return real(self, ref, student_dir, student, *args, **kwargs)
 
     monkeypatch.setattr(Grader, "grade_notebook", faulty)
     book = tmp_path / "out" / "book.csv"
@@ -118,7 +118,7 @@ def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_pa
 
 
 def test_grade_exits_2_when_the_grader_fails(ref_dir, reference_nb, cache, tmp_path, capsys, monkeypatch):
-    def broken(self, ref, student_dir, student):
+    def broken(self, ref, student_dir, student, *args, **kwargs):
         raise RuntimeError("injected fault")
 
     monkeypatch.setattr(Grader, "grade_notebook", broken)

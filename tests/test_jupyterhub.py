@@ -208,13 +208,27 @@ def _run_all_as_a_student(page, timeout_s: float = 240) -> list[dict]:
     _menu(page, "Run", "Run All Cells")
     end = time.monotonic() + timeout_s
     while True:
+        quiet = []      # prompts seen while the kernel was idle: a run has stopped only when they hold still
+
         def settled():
             cells = page.evaluate(CELL_STATE_JS)
             code = [c for c in cells if c["code"]]
             if not code or any(c["prompt"] == "[*]:" for c in code):
+                quiet.clear()
                 return None
             if re.match(r"^\[\d+\]", code[-1]["prompt"]):
                 return {"done": True, "cells": cells}
+            # after an error in a cell tagged raises-exception JupyterLab clears the [*] marks of the cells
+            # still queued, which run all the same: a stop is an idle kernel with prompts unchanged for 5 s
+            prompts = [c["prompt"] for c in code]
+            idle = page.locator("text=/Python 3.*\\| Idle/").count() > 0
+            if not idle or (quiet and quiet[0][1] != prompts):
+                quiet[:] = [(time.monotonic(), prompts)] if idle else []
+                return None
+            if not quiet:
+                quiet.append((time.monotonic(), prompts))
+            if time.monotonic() - quiet[0][0] < 5:
+                return None
             seen = {s["index"] for s in stops}
             errors = [c for c in code if c["error"] and c["index"] not in seen]
             return {"done": False, "cells": cells, "stop": errors[-1]} if errors else None
@@ -450,8 +464,11 @@ def _bare_urls(src: str, user: str) -> list[str]:
     """The scene's URL through ``user``'s proxy with its secret taken out: path prefix dropped, query dropped, both."""
     port, prefix, rest, query, _ = _scene_parts(src)
     base = f"/user/{user}/proxy/{port}/"
+    whole = base + prefix + rest + (f"?{query}" if query else "")      # with its secret: not a bare form
     forms = {base + rest + (f"?{query}" if query else ""), base + prefix + rest, base + rest}
-    return sorted(forms)
+    if prefix.strip("/"):                                                 # and a wrong secret of that length
+        forms.add(base + prefix.strip("/")[::-1] + "/" + rest)
+    return sorted(forms - {whole})
 
 
 def test_another_student_cannot_list_or_open_the_scene(deployment, student1_run):
@@ -519,6 +536,7 @@ def exchange_cycle(deployment):
     logs["export"] = subprocess.CompletedProcess(deployment["export"].args, deployment["export"].returncode, out, err)
     assert deployment["export"].returncode == 0, f"export-nbgrader failed:\n{out[-3000:]}\n{err[-3000:]}"
     exported_config = (course / "nbgrader_config.py").read_text()
+    students_config = (course / "nbgrader_config_students.py").read_text()
     with (course / "nbgrader_config.py").open("a") as f:   # the site's part: where the exchange is
         f.write(f"\nc.Exchange.root = {str(deployment['exchange'])!r}\n")
     nbgrader = [BIN / "nbgrader"]
@@ -549,7 +567,7 @@ def exchange_cycle(deployment):
     rows = list(csv.DictReader((course / "grades.csv").open()))
     print(f"[hub test] exchange cycle done: {time.monotonic() - deployment['t0']:.0f} s")
     return {"rows": rows, "auto": auto, "wrong": wrong, "course": course, "logs": logs,
-            "exported_config": exported_config}
+            "exported_config": exported_config, "students_config": students_config}
 
 
 def test_exchange_cycle_grades_each_hub_user(exchange_cycle):
@@ -562,9 +580,16 @@ def test_exchange_cycle_grades_each_hub_user(exchange_cycle):
 
 
 def test_exported_nbgrader_config_is_complete_and_recognized(exchange_cycle):
+    """The instructor's exported config names the course root and acts on every student (the instructor's
+    own server has JUPYTERHUB_USER too); the students' config written beside it takes the student id from
+    JUPYTERHUB_USER, as the image's config of this recipe does; nbgrader recognises every option."""
     config = exchange_cycle["exported_config"]
-    assert "c.CourseDirectory.root" in config, "the exported nbgrader_config.py does not set c.CourseDirectory.root"
-    assert "JUPYTERHUB_USER" in config, "the exported nbgrader_config.py does not take student ids from JUPYTERHUB_USER"
+    assert f"c.CourseDirectory.root = {str(exchange_cycle['course'])!r}" in config, \
+        "the exported nbgrader_config.py does not set c.CourseDirectory.root to the course root"
+    assert 'c.CourseDirectory.student_id = "*"' in config, "the instructor's config does not act on every student"
+    students = exchange_cycle["students_config"]
+    assert 'c.CourseDirectory.student_id = os.environ["JUPYTERHUB_USER"]' in students, \
+        "the exported students' config does not take student ids from JUPYTERHUB_USER"
     noise = [f"{step}: {line.strip()}" for step, r in exchange_cycle["logs"].items()
              if isinstance(r, subprocess.CompletedProcess)
              for line in (r.stdout + r.stderr).splitlines() if "not recognized" in line]

@@ -180,7 +180,7 @@ def _assert_rerun_sweeps(grader_pid: int, tmpdir: Path, ref: Path, cache: Path) 
     r = subprocess.run([sys.executable, "-m", "course_lib", "grade", str(tmpdir / "nobody"), "--reference",
                         str(ref), "--cache-dir", str(cache), "--no-sandbox"], env=_env(tmpdir), cwd=ROOT,
                        capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2 and "does not exist" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 2 and "does not exist" in r.stderr, r.stdout + r.stderr
     assert sorted(p.name for p in base.iterdir()) == [live.name]    # and the rerun removed its own at exit
     assert (live / "keep").read_text() == "a live run's file\n"
 
@@ -228,5 +228,5 @@ def test_a_run_folder_that_is_not_ours_is_refused(grader_tmp, tmp_path):
     base.symlink_to(tmp_path / "elsewhere")
     r = subprocess.run([sys.executable, "-m", "course_lib", "grade", str(tmp_path), "--no-sandbox"],
                        env=_env(grader_tmp), cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and f"error: {str(base)!r} is not a folder of this user" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 2 and f"error: {str(base)!r} is not a folder of this user" in r.stderr, r.stdout + r.stderr
     assert list((tmp_path / "elsewhere").iterdir()) == []
