@@ -68,12 +68,15 @@ def screenshot(chromium, url: str, out: Path, budget_ms: int = 1000, offline: bo
 
 
 def live_shot(chromium, url: str, out: Path) -> np.ndarray:
-    """The arm's pixels of a live page once it has drawn: shot after 2, 5, then 15 s of real time
-    (a loaded machine draws the first frame late), the first picture that shows the arm."""
-    for budget_ms in (2000, 5000, 15000):
+    """The arm's pixels of a live page once it has drawn all of its scene: shots after 2, 4, 8 and 15 s of
+    real time (a loaded machine draws late, and the scene arrives in parts), the first that shows the arm
+    and agrees with the shot before it."""
+    last = None
+    for budget_ms in (2000, 4000, 8000, 15000):
         mask = arm_mask(screenshot(chromium, url, out, budget_ms=budget_ms, live=True))
-        if mask.sum() > PIXELS_DRAWN:
+        if last is not None and mask.sum() > PIXELS_DRAWN and (mask != last).sum() < 0.02 * mask.sum():
             break
+        last = mask
     return mask
 
 
