@@ -261,6 +261,8 @@ def _cmd_grade(args) -> int:
         report = grader.grade(args.dir, args.student)
     except GradingSetupError as exc:
         return _error(exc)
+    except ImportError:       # an optional package is missing: the command line names it and its extra
+        raise
     except Exception as exc:  # noqa: BLE001 - the grader's own fault: status 2 ("could not run"), never 1 ("failed")
         import traceback
 
