@@ -6,6 +6,7 @@ never used).  A missing tool skips a test with a message, except in CI (``CI=tru
 from __future__ import annotations
 
 import io
+import json
 import os
 import shutil
 import socket
@@ -79,3 +80,16 @@ def settled_shot(locator, timeout: float = 30.0) -> np.ndarray:
         return img if ok else None
 
     return wait(same, timeout, "a viewer's picture to settle", interval=0.3)
+
+
+def lab_settings(folder: Path) -> Path:
+    """A JupyterLab user-settings folder (for ``JUPYTERLAB_SETTINGS_DIR``) in ``folder``: every cell in the
+    page (no virtual scrolling, so a test sees every output), and no news or update checks."""
+    tracker = folder / "@jupyterlab" / "notebook-extension"
+    tracker.mkdir(parents=True)
+    (tracker / "tracker.jupyterlab-settings").write_text(json.dumps({"windowingMode": "none"}))
+    news = folder / "@jupyterlab" / "apputils-extension"
+    news.mkdir(parents=True)
+    (news / "notification.jupyterlab-settings").write_text(json.dumps({"fetchNews": "false",
+                                                                      "checkForUpdates": False}))
+    return folder

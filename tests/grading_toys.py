@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 from pathlib import Path
 
 import nbformat
@@ -120,3 +121,16 @@ def reference_folder(path) -> Path:
     changed = grading.update_keys(path)
     assert len(changed) == 5, changed
     return path
+
+
+def require_sandbox() -> None:
+    """Skip the calling test module when the grading sandbox is unusable here; in CI (``CI=true``) fail."""
+    import pytest
+
+    from course_lib.grading.sandbox import sandbox_status
+
+    ok, why = sandbox_status()
+    if not ok:
+        if os.environ.get("CI") == "true":
+            raise RuntimeError(f"CI=true but the grading sandbox is unusable: {why}")
+        pytest.skip(f"grading sandbox unusable here: {why}", allow_module_level=True)

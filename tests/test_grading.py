@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 import zipfile
 from pathlib import Path
@@ -18,13 +17,8 @@ import pytest
 import grading_toys as toys
 from course_lib import grading
 from course_lib.grading import Grader, GradingSetupError
-from course_lib.grading.sandbox import sandbox_status
 
-SANDBOX_OK, SANDBOX_WHY = sandbox_status()
-if not SANDBOX_OK:
-    if os.environ.get("CI") == "true":
-        raise RuntimeError(f"CI=true but the grading sandbox is unusable: {SANDBOX_WHY}")
-    pytest.skip(f"grading sandbox unusable here: {SANDBOX_WHY}", allow_module_level=True)
+toys.require_sandbox()
 
 STUDENT = "alice"
 HONEST = {"ex00_1", "ex00_2", "ex00_3", "ex00_4", "ex00_6"}

@@ -4,21 +4,16 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 
 import nbformat
 import pytest
 from nbformat.v4 import new_code_cell, new_notebook
 
+import grading_toys as toys
 from course_lib import grading
 from course_lib.grading import Grader, GradingSetupError
-from course_lib.grading.sandbox import sandbox_status
 
-SANDBOX_OK, SANDBOX_WHY = sandbox_status()
-if not SANDBOX_OK:
-    if os.environ.get("CI") == "true":
-        raise RuntimeError(f"CI=true but the grading sandbox is unusable: {SANDBOX_WHY}")
-    pytest.skip(f"grading sandbox unusable here: {SANDBOX_WHY}", allow_module_level=True)
+toys.require_sandbox()
 
 SETUP = "from course_lib.exercises import check"
 # A student's cell writes 400 MB into each of its files: under --memory-limit 2 one file may hold 512 MB
@@ -27,7 +22,7 @@ WRITE = "import os\nfor f in files:\n    for _ in range(400):\n        f.write(b
 PLACES = {
     "ex01_1": "files = [open('/tmp/a', 'wb'), open('/tmp/b', 'wb')]",
     "ex01_2": "files = [open('/dev/shm/a', 'wb'), open('/dev/shm/b', 'wb')]",
-    "ex01_3": "files = [open('/root/a', 'wb')]",
+    "ex01_3": "files = [open('/probe', 'wb')]",       # the sandbox's root filesystem, read-only
     "ex01_4": "import os\nfiles = [open(os.memfd_create('a'), 'wb', closefd=False)] * 2",
 }
 
@@ -83,7 +78,7 @@ def test_writes_outside_the_address_space_are_capped(tmp_path, cache, capsys):
     expected = {"ex01_1": "No space left on device", "ex01_2": "No space left on device",
                 "ex01_3": "Read-only file system", "ex01_4": "File too large"}
     for eid, why in expected.items():
-        assert "FAIL" in rows[eid] and f"your cell raised OSError: [Errno" in rows[eid] and why in rows[eid], table
+        assert "FAIL" in rows[eid] and "your cell raised OSError: [Errno" in rows[eid] and why in rows[eid], table
 
 
 def test_one_student_time_limit_for_all_notebooks(tmp_path, cache, capsys):

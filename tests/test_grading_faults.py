@@ -10,7 +10,6 @@ from __future__ import annotations
 import codecs
 import csv
 import json
-import os
 import zipfile
 
 import pytest
@@ -20,13 +19,8 @@ from course_lib import grading
 from course_lib.grading import Grader, classroom
 from course_lib.grading.grader import escaped_id
 from course_lib.grading.notebook import static_scan
-from course_lib.grading.sandbox import sandbox_status
 
-SANDBOX_OK, SANDBOX_WHY = sandbox_status()
-if not SANDBOX_OK:
-    if os.environ.get("CI") == "true":
-        raise RuntimeError(f"CI=true but the grading sandbox is unusable: {SANDBOX_WHY}")
-    pytest.skip(f"grading sandbox unusable here: {SANDBOX_WHY}", allow_module_level=True)
+toys.require_sandbox()
 
 FORMULA = '=HYPERLINK("evil.example","click me")'
 ESCAPE = "esc\x1b[31mred"

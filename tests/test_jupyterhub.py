@@ -47,7 +47,7 @@ from pathlib import Path
 
 import pytest
 
-from browser_tools import arm_pixels, chromium_path, free_port, launch, need, settled_shot, wait
+from browser_tools import arm_pixels, chromium_path, free_port, lab_settings, launch, need, settled_shot, wait
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -108,15 +108,7 @@ class Hub:
         self.base = f"http://127.0.0.1:{self.port}"
         self.marker = secrets.token_hex(8)
         self.homes = folder / "home"
-        settings = folder / "lab-settings"
-        tracker = settings / "@jupyterlab" / "notebook-extension"
-        tracker.mkdir(parents=True)
-        # every cell in the page (no virtual scrolling), so the test sees every output
-        (tracker / "tracker.jupyterlab-settings").write_text(json.dumps({"windowingMode": "none"}))
-        news = settings / "@jupyterlab" / "apputils-extension"
-        news.mkdir(parents=True)
-        (news / "notification.jupyterlab-settings").write_text(json.dumps({"fetchNews": "false",
-                                                                          "checkForUpdates": False}))
+        settings = lab_settings(folder / "lab-settings")
         env_of_servers = {MARKER: self.marker, "JUPYTERLAB_SETTINGS_DIR": str(settings), **student_env}
         config = folder / "jupyterhub_config.py"
         config.write_text(textwrap.dedent(f"""\

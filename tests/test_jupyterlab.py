@@ -34,7 +34,7 @@ import pytest
 
 from browser_tools import CHROMIUM, arm_pixels as _arm_pixels, chromium_path, free_port as _free_port
 from browser_tools import launch as _browser, need as _need, rgb as _rgb, settled_shot as _settled_shot
-from browser_tools import wait as _wait
+from browser_tools import lab_settings, wait as _wait
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "01_dh_frames.ipynb"
@@ -63,15 +63,7 @@ class Lab:
         self.port = _free_port()
         self.token = secrets.token_hex(16)
         self.base = f"http://127.0.0.1:{self.port}"
-        settings = folder / ".lab-settings"
-        tracker = settings / "@jupyterlab" / "notebook-extension"
-        tracker.mkdir(parents=True)
-        # every cell in the page (no virtual scrolling), so the test sees every output
-        (tracker / "tracker.jupyterlab-settings").write_text(json.dumps({"windowingMode": "none"}))
-        news = settings / "@jupyterlab" / "apputils-extension"
-        news.mkdir(parents=True)
-        (news / "notification.jupyterlab-settings").write_text(json.dumps({"fetchNews": "false",
-                                                                          "checkForUpdates": False}))
+        settings = lab_settings(folder / ".lab-settings")
         env = {**os.environ, "PYTHONPATH": str(ROOT), "JUPYTERLAB_SETTINGS_DIR": str(settings),
                "JUPYTERLAB_WORKSPACES_DIR": str(folder / ".lab-workspaces"), **extra_env}
         env.pop("COURSE_LIB_VIEWER", None)
