@@ -741,3 +741,21 @@ def test_side_files_change_the_inputs_answers_cannot_stop_the_comparison_and_pay
     # the 100 MB arrive once as bytes and are dropped undecoded (about 90 MB measured; decoded: over 1 GB)
     assert out["grow_kb"] < 300 * 1024, out["grow_kb"]
     assert res["ex00_1"].result == res["ex00_6"].result == "pass", report.table()
+
+
+def test_given_cells_after_the_last_check_are_not_run(tmp_path):
+    """A cell can use only what ran before it, so the given cells after a notebook's last exercise, check or
+    hidden cell cannot change a mark: the rebuilt notebook ends at that cell (the course's closing thesis
+    reproductions are not run twice per student); the given cells before it all stay, in order."""
+    from course_lib.grading.notebook import read_reference, rebuild
+
+    nb = toys.reference_notebook()
+    tail = ['tail_one = "after the last check"', "raise RuntimeError('a closing cell')"]
+    nb.cells += [toys._cell(tail[0]), toys._cell("# a markdown note", markdown=True), toys._cell(tail[1])]
+    ref = read_reference(toys.write(nb, tmp_path / toys.NAME))
+    cells = rebuild(ref, {})
+    sources = [c.source for c in cells]
+    assert not set(tail) & set(sources)
+    assert cells[-1].role == "check" and "ex00_6" in cells[-1].source
+    given = [c.source for c in ref.cells if c.role == "given" and c.cell_type == "code" and c.source not in tail]
+    assert [s for s in sources if s in given] == given      # every given cell before the last check, in order

@@ -288,7 +288,9 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[R
 
     ``answers`` maps exercise id -> the source to use for its cell (the student's, or the reference
     solution for a trusted run); an exercise in ``stubbed`` or missing from ``answers`` gets its stub.
-    Instructor-only and markdown cells are left out.
+    Instructor-only and markdown cells are left out, and so are the given cells after the last exercise,
+    check or hidden cell: a cell can only use what ran before it, so those cannot change a verdict (in
+    the course they are the thesis reproductions that close notebooks 07 and 08).
     """
     out = []
     for cell in reference.cells:
@@ -300,6 +302,8 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[R
             out.append(RunCell("exercise", src, cell.exercise))
         else:
             out.append(RunCell(cell.role, cell.source, cell.exercise))
+    while out and out[-1].role == "given":
+        out.pop()
     return out
 
 
