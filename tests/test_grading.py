@@ -17,6 +17,7 @@ import pytest
 import grading_toys as toys
 from course_lib import grading
 from course_lib.grading import Grader, GradingSetupError
+from course_lib.grading.grader import NOTEBOOK_MISSING
 
 toys.require_sandbox()
 
@@ -759,3 +760,18 @@ def test_given_cells_after_the_last_check_are_not_run(tmp_path):
     assert cells[-1].role == "check" and "ex00_6" in cells[-1].source
     given = [c.source for c in ref.cells if c.role == "given" and c.cell_type == "code" and c.source not in tail]
     assert [s for s in sources if s in given] == given      # every given cell before the last check, in order
+
+
+def test_a_notebook_not_handed_in_costs_no_run(tmp_path):
+    """A student's folder without one of the course's notebooks fails that notebook as missing without any
+    kernel: no trusted run of it is made for that student's hidden seeds (the one handed in is graded)."""
+    ref = toys.reference_folder(tmp_path / "ref")
+    shutil.copy2(ref / toys.NAME, ref / "01_other.ipynb")
+    cache = tmp_path / "cache"
+    g = Grader(ref, secret="s3cret", cell_timeout=8, notebook_timeout=120, cache_dir=cache, jobs=2)
+    report = g.grade(submit(tmp_path, json.loads((ref / toys.NAME).read_text())), STUDENT)
+    by_name = {nb.name: nb for nb in report.notebooks}
+    assert by_name["01_other.ipynb"].error == NOTEBOOK_MISSING
+    assert all(e.result == "pass" for e in by_name[toys.NAME].exercises if e.result != "manual")
+    runs = json.loads((cache / "expected" / "durations.json").read_text())
+    assert set(runs) == {toys.NAME}, runs

@@ -367,16 +367,19 @@ class Grader:
         return {e.id: hidden_seed(self.secret, student, e.id, digest) for e in ref.exercises.values() if e.hidden}
 
     def _student_seeds(self, ref: Reference, student: str, folder) -> dict:
+        """The hidden seeds of this student's copy of ``ref``; none when the folder has no such notebook (or
+        an unreadable one), which is graded without running anything."""
         answers = {}
         if folder is not None:
             folder = _submission_folder(Path(folder))
             path = _notebook_path(folder, ref.name)
-            if path is not None:
-                try:
-                    sub = read_submission(path, ref)
-                    answers = {i: c[0] for i, c in sub.answers.items() if len(c) == 1}
-                except NotebookError:
-                    pass
+            if path is None:
+                return {}
+            try:
+                sub = read_submission(path, ref)
+            except NotebookError:
+                return {}
+            answers = {i: c[0] for i, c in sub.answers.items() if len(c) == 1}
         return self._answer_seeds(ref, student, answers, folder)
 
     def _seeds(self, ref: Reference, students) -> dict:
@@ -638,9 +641,11 @@ class Grader:
 
         def one(ref):
             # the trusted run of this notebook (a cache hit when prepared already), then the student's run:
-            # each notebook's pair is one task, so a student's run overlaps the other notebooks' trusted runs
-            with self._ref_locks[ref.name]:
-                self._prepare([(student, student_dir)], [ref])
+            # each notebook's pair is one task, so a student's run overlaps the other notebooks' trusted runs;
+            # a notebook the student did not hand in fails without either
+            if _notebook_path(student_dir, ref.name) is not None:
+                with self._ref_locks[ref.name]:
+                    self._prepare([(student, student_dir)], [ref])
             clock.seconds = clock.seconds or self.student_seconds()      # once the trusted runs are timed
             return self.grade_notebook(ref, student_dir, student, clock)
 
