@@ -60,11 +60,12 @@ lab: $(RUNTIME_STAMP)
 	@echo "Ctrl-C here stops the server."
 	$(BIN)/jupyter lab $(ALLOW_ROOT) $(LAB_LOG) $(LAB_ARGS) notebooks
 
-# Unit tests and doctests: testpaths and addopts come from pyproject.toml.
+# Unit tests and doctests: testpaths and addopts come from pyproject.toml; the 30 slowest tests are listed
+# at the end (where CI time goes).
 # Exit code 5 (nothing collected) is a failure here: the suite can never be empty.
 test-unit: $(DEV_STAMP)
 	@start=$$(date +%s); status=0; \
-	$(BIN)/python -m pytest || status=$$?; \
+	$(BIN)/python -m pytest --durations=30 || status=$$?; \
 	echo "[time] unit tests and doctests: $$(( $$(date +%s) - start )) s (exit $$status)"; \
 	exit $$status
 
