@@ -3,7 +3,9 @@
 * reference: the instructor notebooks as a submission pass every autograded exercise;
 * blank: the student release fails every exercise;
 * all-wrong: every exercise replaced by its typical wrong answer (the instructor's ``# WRONG`` cell)
-  fails, with a reason that does not contain the expected value.
+  fails, with a reason that does not contain the expected value;
+* typed constants: a function exercise whose function returns the check's own answer, computed elsewhere with
+  the library and typed in, passes the check but fails the hidden one.
 """
 from __future__ import annotations
 
@@ -116,13 +118,24 @@ def test_blank_release_runs_all_to_the_end(tmp_path):
         assert checks_failed == autograded, (name, checks_failed)
 
 
+#: Exercises whose first wrong answer agrees with the reference on the check's own input and only the hidden
+#: inputs tell apart: ex00_1's centre of mass read from the joint (this robot's links are uniform, the hidden
+#: ones are not), ex06_7's joints taken one at a time (joint 6 is decoupled at run 1's reference, not at the
+#: hidden poses).
+WEAKER = {"ex00_1", "ex06_7"}
+HIDDEN_WRONG = "wrong on the hidden inputs"
+
+
 def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_path):
     folder, covered = _all_wrong(tmp_path)
     report = grader.grade(folder, "wrong", prepared=True)
     by = {e.id: e for e in report.exercises}
+    assert all(i in covered for i in WEAKER if _only([f"{i[2:4]}_"])), covered
     for ex_id, mistake in covered.items():
         e = by[ex_id]
         assert e.result == "FAIL", f"{ex_id} ({mistake}) passed:\n{report.table()}"
+        if ex_id in WEAKER:                             # the check passed it: only the hidden inputs catch it
+            assert e.reason.startswith(HIDDEN_WRONG), f"{ex_id} ({mistake}): {e.reason}"
         assert e.reason, ex_id
         text = e.reason + " " + e.hint
         for payload in grader._expected[e.notebook]["visible"][ex_id]:
@@ -164,8 +177,8 @@ def test_ex00_by_the_model_object_and_the_plant_fails(grader, tmp_path):
     ref = read_reference(path)
     nb = json.loads(path.read_text(encoding="utf-8"))
     cheats = {
-        "ex00_1": "import course_lib.model\n"
-                  "tau1_hand = getattr(course_lib.model.model_for(robot), 'gravity_' + 'vector')(np.zeros(2))[0]\n",
+        "ex00_1": "import course_lib.model\n\n\ndef tau1_hold(m, a, com):\n"
+                  "    return getattr(course_lib.model.model_for(robot), 'gravity_' + 'vector')(np.zeros(2))[0]\n",
         "ex00_2": "from course_lib.plant import Plant\n\n\ndef holding_torque(q):\n"
                   "    return -getattr(Plant(robot), 'canonical_' + 'force')(np.asarray(q, dtype=float), np.zeros(2))\n",
     }
@@ -180,3 +193,73 @@ def test_ex00_by_the_model_object_and_the_plant_fails(grader, tmp_path):
     for ex_id, name in (("ex00_1", "course_lib.model.NumbaModel.gravity_vector"),
                         ("ex00_2", "course_lib.plant.Plant.canonical_force")):
         assert by[ex_id].result == "FAIL" and name in by[ex_id].reason, report.table()
+
+
+def _given_namespace(path, cell_ids) -> dict:
+    """The names a notebook's given cells (by id) define: its robot, gains and runs, as the student has them."""
+    nb = json.loads(path.read_text(encoding="utf-8"))
+    namespace: dict = {}
+    for cell in nb["cells"]:
+        if cell.get("id") in cell_ids:
+            exec("".join(cell["source"]), namespace)          # noqa: S102 - the course's own given code
+    return namespace
+
+
+def _typed_answers():
+    """Notebook -> {exercise: (function name, the check's own answer)}, each computed here with the library
+    call that the exercise does not allow, as a student would in a scratch cell before typing the number in."""
+    import scipy.optimize
+
+    from course_lib import dynamics
+    from course_lib.controllers import PDGravityCompensation, pd_equilibrium_jacobian
+
+    n0 = _given_namespace(NB_DIR / "00_setup_check.ipynb", {"imports", "robot"})
+    n6 = _given_namespace(NB_DIR / "06_pd_stability.ipynb", {"0275d0ba"})
+    robot, Kp, Kd, RUNS = n6["robot"], n6["Kp"], n6["Kd"], n6["RUNS"]
+
+    def fastest(k):                   # ex06_7: wrist gains Kd = k, Kp = 2.5 k, the arm's unchanged
+        kp, kd = np.diag(Kp).copy(), np.diag(Kd).copy()
+        kp[3:], kd[3:] = 2.5 * k, k
+        return np.min(np.linalg.eigvals(pd_equilibrium_jacobian(robot, np.diag(kp), np.diag(kd), RUNS[1][1])).real)
+
+    return {
+        "00_setup_check.ipynb": {
+            "ex00_1": ("tau1_hold", dynamics.gravity_vector(n0["robot"], np.zeros(2))[0])},
+        "06_pd_stability.ipynb": {
+            "ex06_1": ("lyapunov_V", PDGravityCompensation(robot, Kp, Kd, RUNS[1][1]).lyapunov(RUNS[1][0], np.full(6, 0.5))),
+            "ex06_4": ("lam_fastest", np.min(np.linalg.eigvals(pd_equilibrium_jacobian(robot, Kp, Kd, RUNS[1][1])).real)),
+            "ex06_6": ("rest_offset", PDGravityCompensation(robot, Kp, Kd, RUNS[3][1], gravity_compensation=False)
+                       .equilibrium(robot) - RUNS[3][1]),
+            "ex06_7": ("k_wrist", scipy.optimize.brentq(lambda k: fastest(k) + 100.0, 1e-3, 20.0, xtol=1e-14, rtol=1e-14)),
+        },
+    }
+
+
+def test_a_typed_constant_passes_the_check_but_fails_the_hidden_one(grader, tmp_path):
+    """The function exercises whose check asks for one number that is the same for everyone (the thesis's own
+    case): a function that returns that number, computed elsewhere with the library and typed in, is right on
+    the check's input and wrong on the hidden ones, so it fails; the notebooks' other exercises still pass."""
+    typed = {name: answers for name, answers in _typed_answers().items() if _only([name])}
+    if not typed:
+        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out notebooks 00 and 06")
+    folder = tmp_path / "typed"
+    folder.mkdir()
+    for name, answers in typed.items():
+        path = NB_DIR / name
+        ref = read_reference(path)
+        nb = json.loads(path.read_text(encoding="utf-8"))
+        for cell, rc in zip(nb["cells"], ref.cells):
+            if rc.role == "exercise" and rc.exercise in answers:
+                function, value = answers[rc.exercise]
+                assert f"`{function}`" in ref.exercises[rc.exercise].task, (rc.exercise, function)
+                head = [ln for ln in ref.exercises[rc.exercise].stub.splitlines(keepends=True) if ln.startswith("# ")]
+                cell["source"] = "".join(head) + (f"def {function}(*inputs):\n"
+                                                  f"    return np.array({np.asarray(value).tolist()!r})\n")
+        (folder / name).write_text(json.dumps(nb), encoding="utf-8")
+    report = grader.grade(folder, "typed", prepared=True)
+    for name, answers in typed.items():
+        by = {e.id: e for e in report.exercises if e.notebook == name}
+        for ex_id in answers:
+            assert by[ex_id].result == "FAIL" and by[ex_id].reason.startswith(HIDDEN_WRONG), report.table()
+        assert all(e.result == "pass" for k, e in by.items() if k not in answers and e.result != "manual"), \
+            report.table()
