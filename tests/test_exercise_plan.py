@@ -1,7 +1,8 @@
 """The exercises of every notebook: counts, kinds, points, order, and what each one must carry.
 
 The rules (docs/exercises.md): at least four graded exercises in 01-08 (two in 00), numbered in the
-order they appear, each with its kind and points in the header and a mix of kinds; an implement and a
+order they appear, each with its kind and points in the header and a mix of kinds everywhere but in 00 (whose two are
+both functions on hidden inputs: a number the same for every student could be typed in); an implement and a
 derive exercise in each of 01, 02, 03, 06 and 08; a written (explain) exercise in each of 04-08; every
 autograded exercise names the library calls it does not allow, has a typical wrong answer and an
 instructor cross-check; every implement exercise has a hidden check; every written answer has a
@@ -38,7 +39,8 @@ def test_exercise_counts_kinds_and_order(path):
     assert ids == [f"ex{nn}_{k}" for k in range(1, len(ids) + 1)], (
         f"{path.name}: exercises must be numbered ex{nn}_1, ex{nn}_2, ... in the order they appear, got {ids}")
     kinds = [e.kind for e in ref.exercises.values()]
-    assert len(set(kinds)) >= 2, f"{path.name}: a mix of kinds is needed, got only {kinds}"
+    if nn != "00":
+        assert len(set(kinds)) >= 2, f"{path.name}: a mix of kinds is needed, got only {kinds}"
     if nn in NEEDS_IMPLEMENT_AND_DERIVE:
         assert "implement" in kinds and "derive" in kinds, f"{path.name}: needs an implement and a derive exercise"
     if nn in NEEDS_EXPLAIN:
