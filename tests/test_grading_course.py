@@ -3,12 +3,15 @@
 * reference: the instructor notebooks as a submission pass every autograded exercise;
 * blank: the student release fails every exercise;
 * all-wrong: every exercise replaced by its typical wrong answer (the instructor's ``# WRONG`` cell)
-  fails, with a reason that does not contain the expected value.
+  fails, with a reason that does not contain the expected value;
+* typed-in: a function that returns its check's visible answer as a constant (the number computed elsewhere
+  and typed in) passes the self-check's case and fails the hidden inputs.
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -116,9 +119,48 @@ def test_blank_release_runs_all_to_the_end(tmp_path):
         assert checks_failed == autograded, (name, checks_failed)
 
 
-def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_path):
-    folder, covered = _all_wrong(tmp_path)
-    report = grader.grade(folder, "wrong", prepared=True)
+#: Exercises once answered by one number (or array) for everyone, now functions graded on hidden inputs.
+TYPED_IN = {"07_adaptive_stc.ipynb": ("ex07_3",), "08_identification.ipynb": ("ex08_2",),
+            "09_your_robot.ipynb": ("ex09_3",)}
+
+
+def _typed_in(tmp_path, visible):
+    """The reference notebooks of TYPED_IN, each of whose listed functions returns the answer its check cell
+    handed over in the trusted run (``visible``: exercise id -> payloads) as a constant, whatever its inputs."""
+    out = tmp_path / "typed"
+    out.mkdir()
+    typed = {}
+    for name, ids in TYPED_IN.items():
+        if ONLY and not _only([name]):
+            continue
+        ref = read_reference(NB_DIR / name)
+        nb = json.loads((NB_DIR / name).read_text(encoding="utf-8"))
+        for cell, rc in zip(nb["cells"], ref.cells):
+            if rc.role == "exercise" and rc.exercise in ids:
+                stub = ref.exercises[rc.exercise].stub
+                (payload,) = visible[name][rc.exercise]
+                kind, value = decode(payload["answer"])
+                assert kind == "array", (rc.exercise, kind)
+                head = "".join(ln for ln in stub.splitlines(keepends=True) if ln.startswith("# "))
+                function = re.search(r"^def (\w+)\(", stub, re.M).group(1)
+                cell["source"] = (f"{head}def {function}(*args, **kwargs):\n"
+                                  f"    return np.array({np.asarray(value).tolist()!r})\n")
+                typed[rc.exercise] = name
+        (out / name).write_text(json.dumps(nb), encoding="utf-8")
+    return out, typed
+
+
+def test_typical_wrong_answers_and_typed_in_numbers_fail_without_revealing_the_answer(grader, tmp_path):
+    """Two students graded as one class (one trusted run per notebook for both): "wrong" hands in every
+    exercise's typical wrong answer, "typed" the reference with each function of TYPED_IN returning its check's
+    visible answer as a constant. Every wrong answer fails with a reason that does not contain the expected value;
+    every constant passes the check's case and fails the hidden inputs, the rest of its notebook passing."""
+    grader.prepare([("reference", NB_DIR)])          # the visible answers (a cache hit after the reference test)
+    visible = {name: grader._expected[name]["visible"] for name in TYPED_IN if name in grader._expected}
+    wrong_dir, covered = _all_wrong(tmp_path)
+    typed_dir, typed = _typed_in(tmp_path, visible)
+    grader.prepare([("wrong", wrong_dir), ("typed", typed_dir)])
+    report = grader.grade(wrong_dir, "wrong", prepared=True)
     by = {e.id: e for e in report.exercises}
     for ex_id, mistake in covered.items():
         e = by[ex_id]
@@ -128,6 +170,16 @@ def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_pat
         for payload in grader._expected[e.notebook]["visible"][ex_id]:
             for number in _numbers(payload):
                 assert number not in text, f"{ex_id}: the message {text!r} reveals {number}"
+    if not typed:
+        return
+    report = grader.grade(typed_dir, "typed", prepared=True)
+    for e in report.exercises:
+        if e.notebook not in TYPED_IN or e.result == "manual":
+            continue
+        if e.id in typed:
+            assert e.result == "FAIL" and "wrong on the hidden inputs" in e.reason, report.table()
+        else:
+            assert e.result == "pass", report.table()
 
 
 def test_ex01_3_by_scipys_euler_angles_fails(grader, tmp_path):
