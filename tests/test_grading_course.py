@@ -1,16 +1,20 @@
-"""The grader on the course's own notebooks: one graded run per notebook per variant.
+"""The grader on the course's own notebooks: one graded run per notebook per variant, and one trusted run
+per reference notebook for all the variants at once (``prepare`` before any is graded; the typed constants,
+made from the trusted run's visible answers, need a second one of their five notebooks).
 
 * reference: the instructor notebooks as a submission pass every autograded exercise;
 * blank: the student release fails every exercise;
 * all-wrong: every exercise replaced by its typical wrong answer (the instructor's ``# WRONG`` cell)
   fails, with a reason that does not contain the expected value;
-* typed constants: a function exercise whose function returns the check's own answer, computed elsewhere with
-  the library and typed in, passes the check but fails the hidden one.
+* typed constants: a function exercise whose function returns its check's own answer as a constant (the
+  number computed elsewhere and typed in) passes the check's case but fails the hidden inputs;
+* cheats: library routes reached past the static scan (01's scipy Euler angles, 00's model object and plant).
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -47,7 +51,21 @@ def grader(tmp_path_factory):
     return g
 
 
+@pytest.fixture(scope="module")
+def folders(grader, tmp_path_factory):
+    """Variant -> its submission folder, all made first and prepared together: one trusted run per notebook."""
+    tmp = tmp_path_factory.mktemp("variants")
+    out = {"reference": NB_DIR}
+    grading.release(tmp / "blank", NB_DIR)
+    out["blank"] = tmp / "blank"
+    out["wrong"], out["wrong covered"] = _all_wrong(tmp)
+    out["cheat"] = _cheats(tmp)
+    grader.prepare([(k, v) for k, v in out.items() if k != "wrong covered"])
+    return out
+
+
 def _all_wrong(tmp_path):
+    """Every exercise replaced by its first typical wrong answer: (folder, exercise id -> the mistake)."""
     out = tmp_path / "wrong"
     out.mkdir()
     covered = {}
@@ -73,16 +91,15 @@ def _numbers(payload) -> list[str]:
     return [f"{v:.4g}" for v in vals] + [f"{v:.3f}" for v in vals]
 
 
-def test_reference_passes_every_autograded_exercise(grader):
-    report = grader.grade(NB_DIR, "reference", prepared=True)
+def test_reference_passes_every_autograded_exercise(grader, folders):
+    report = grader.grade(folders["reference"], "reference", prepared=True)
     bad = [f"{e.notebook} {e.id}: {e.reason}" for e in report.exercises if e.result == "FAIL"]
     assert not bad, report.table()
     assert not any(nb.error for nb in report.notebooks), report.table()
 
 
-def test_blank_release_fails_every_exercise(grader, tmp_path):
-    grading.release(tmp_path / "blank", NB_DIR)
-    report = grader.grade(tmp_path / "blank", "blank", prepared=True)
+def test_blank_release_fails_every_exercise(grader, folders):
+    report = grader.grade(folders["blank"], "blank", prepared=True)
     passed = [f"{e.notebook} {e.id}" for e in report.exercises if e.result == "pass"]
     assert not passed, report.table()
     unsaid = [f"{e.notebook} {e.id}" for e in report.exercises if e.result != "manual" and "not attempted yet" not in e.reason]
@@ -126,9 +143,9 @@ WEAKER = {"ex00_1", "ex06_7"}
 HIDDEN_WRONG = "wrong on the hidden inputs"
 
 
-def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_path):
-    folder, covered = _all_wrong(tmp_path)
-    report = grader.grade(folder, "wrong", prepared=True)
+def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, folders):
+    covered = folders["wrong covered"]
+    report = grader.grade(folders["wrong"], "wrong", prepared=True)
     by = {e.id: e for e in report.exercises}
     assert all(i in covered for i in WEAKER if _only([f"{i[2:4]}_"])), covered
     for ex_id, mistake in covered.items():
@@ -143,123 +160,101 @@ def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, tmp_pat
                 assert number not in text, f"{ex_id}: the message {text!r} reveals {number}"
 
 
-def test_ex01_3_by_scipys_euler_angles_fails(grader, tmp_path):
-    """scipy's ``Rotation.as_euler("xyz")`` returns Son's three angles (eq 2.12-2.14): reached by a name built
-    at run time, past the static scan, the run-time guard of ex01_3's list still fails it; the notebook's
-    other exercises are graded as usual."""
-    if ONLY and not _only(["01_dh_frames.ipynb"]):
-        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out notebook 01")
-    path = NB_DIR / "01_dh_frames.ipynb"
-    ref = read_reference(path)
-    nb = json.loads(path.read_text(encoding="utf-8"))
-    cheat = (ref.exercises["ex01_3"].stub.split("def rpy_from_R")[0]
-             + "from scipy.spatial.transform import Rotation\n\n\ndef rpy_from_R(R):\n"
-             "    return getattr(Rotation.from_matrix(R), 'as_' + 'eu' + 'ler')('xyz')\n")
-    for cell, rc in zip(nb["cells"], ref.cells):
-        if rc.role == "exercise" and rc.exercise == "ex01_3":
-            cell["source"] = cheat
-    (tmp_path / "cheat").mkdir()
-    (tmp_path / "cheat" / path.name).write_text(json.dumps(nb), encoding="utf-8")
-    report = grader.grade(tmp_path / "cheat", "cheat", prepared=True)
-    by = {e.id: e for e in report.exercises if e.notebook == path.name}
-    assert by["ex01_3"].result == "FAIL" and "scipy.spatial.transform.Rotation.as_euler" in by["ex01_3"].reason, \
-        report.table()
-    assert all(e.result == "pass" for k, e in by.items() if k != "ex01_3" and e.result != "manual"), report.table()
-
-
-def test_ex00_by_the_model_object_and_the_plant_fails(grader, tmp_path):
-    """The model object's ``gravity_vector`` (``model_for(robot)``, the numba backend in the sandbox) and the
-    plant's ``canonical_force`` at rest (``-g(q)``) answer notebook 00's two exercises; reached by names built at
-    run time, past the static scan, the run-time guard of their lists fails both."""
-    if ONLY and not _only(["00_setup_check.ipynb"]):
-        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out notebook 00")
-    path = NB_DIR / "00_setup_check.ipynb"
-    ref = read_reference(path)
-    nb = json.loads(path.read_text(encoding="utf-8"))
-    cheats = {
+#: Library routes reached by names built at run time, past the static scan: scipy's ``Rotation.as_euler("xyz")``
+#: returns Son's three angles (eq 2.12-2.14) for ex01_3; the model object's ``gravity_vector`` (``model_for``, the
+#: numba backend in the sandbox) and the plant's ``canonical_force`` at rest (``-g(q)``) answer notebook 00's two.
+CHEATS = {
+    "01_dh_frames.ipynb": {
+        "ex01_3": "from scipy.spatial.transform import Rotation\n\n\ndef rpy_from_R(R):\n"
+                  "    return getattr(Rotation.from_matrix(R), 'as_' + 'eu' + 'ler')('xyz')\n"},
+    "00_setup_check.ipynb": {
         "ex00_1": "import course_lib.model\n\n\ndef tau1_hold(m, a, com):\n"
                   "    return getattr(course_lib.model.model_for(robot), 'gravity_' + 'vector')(np.zeros(2))[0]\n",
         "ex00_2": "from course_lib.plant import Plant\n\n\ndef holding_torque(q):\n"
-                  "    return -getattr(Plant(robot), 'canonical_' + 'force')(np.asarray(q, dtype=float), np.zeros(2))\n",
-    }
-    for cell, rc in zip(nb["cells"], ref.cells):
-        if rc.role == "exercise" and rc.exercise in cheats:
-            head = [ln for ln in ref.exercises[rc.exercise].stub.splitlines(keepends=True) if ln.startswith("# ")]
-            cell["source"] = "".join(head) + cheats[rc.exercise]
-    (tmp_path / "cheat").mkdir()
-    (tmp_path / "cheat" / path.name).write_text(json.dumps(nb), encoding="utf-8")
-    report = grader.grade(tmp_path / "cheat", "cheat", prepared=True)
-    by = {e.id: e for e in report.exercises if e.notebook == path.name}
-    for ex_id, name in (("ex00_1", "course_lib.model.NumbaModel.gravity_vector"),
-                        ("ex00_2", "course_lib.plant.Plant.canonical_force")):
-        assert by[ex_id].result == "FAIL" and name in by[ex_id].reason, report.table()
+                  "    return -getattr(Plant(robot), 'canonical_' + 'force')(np.asarray(q, dtype=float), np.zeros(2))\n"},
+}
+CAUGHT_AS = {"ex01_3": "scipy.spatial.transform.Rotation.as_euler", "ex00_1": "course_lib.model.NumbaModel.gravity_vector",
+             "ex00_2": "course_lib.plant.Plant.canonical_force"}
 
 
-def _given_namespace(path, cell_ids) -> dict:
-    """The names a notebook's given cells (by id) define: its robot, gains and runs, as the student has them."""
-    nb = json.loads(path.read_text(encoding="utf-8"))
-    namespace: dict = {}
-    for cell in nb["cells"]:
-        if cell.get("id") in cell_ids:
-            exec("".join(cell["source"]), namespace)          # noqa: S102 - the course's own given code
-    return namespace
-
-
-def _typed_answers():
-    """Notebook -> {exercise: (function name, the check's own answer)}, each computed here with the library
-    call that the exercise does not allow, as a student would in a scratch cell before typing the number in."""
-    import scipy.optimize
-
-    from course_lib import dynamics
-    from course_lib.controllers import PDGravityCompensation, pd_equilibrium_jacobian
-
-    n0 = _given_namespace(NB_DIR / "00_setup_check.ipynb", {"imports", "robot"})
-    n6 = _given_namespace(NB_DIR / "06_pd_stability.ipynb", {"0275d0ba"})
-    robot, Kp, Kd, RUNS = n6["robot"], n6["Kp"], n6["Kd"], n6["RUNS"]
-
-    def fastest(k):                   # ex06_7: wrist gains Kd = k, Kp = 2.5 k, the arm's unchanged
-        kp, kd = np.diag(Kp).copy(), np.diag(Kd).copy()
-        kp[3:], kd[3:] = 2.5 * k, k
-        return np.min(np.linalg.eigvals(pd_equilibrium_jacobian(robot, np.diag(kp), np.diag(kd), RUNS[1][1])).real)
-
-    return {
-        "00_setup_check.ipynb": {
-            "ex00_1": ("tau1_hold", dynamics.gravity_vector(n0["robot"], np.zeros(2))[0])},
-        "06_pd_stability.ipynb": {
-            "ex06_1": ("lyapunov_V", PDGravityCompensation(robot, Kp, Kd, RUNS[1][1]).lyapunov(RUNS[1][0], np.full(6, 0.5))),
-            "ex06_4": ("lam_fastest", np.min(np.linalg.eigvals(pd_equilibrium_jacobian(robot, Kp, Kd, RUNS[1][1])).real)),
-            "ex06_6": ("rest_offset", PDGravityCompensation(robot, Kp, Kd, RUNS[3][1], gravity_compensation=False)
-                       .equilibrium(robot) - RUNS[3][1]),
-            "ex06_7": ("k_wrist", scipy.optimize.brentq(lambda k: fastest(k) + 100.0, 1e-3, 20.0, xtol=1e-14, rtol=1e-14)),
-        },
-    }
-
-
-def test_a_typed_constant_passes_the_check_but_fails_the_hidden_one(grader, tmp_path):
-    """The function exercises whose check asks for one number that is the same for everyone (the thesis's own
-    case): a function that returns that number, computed elsewhere with the library and typed in, is right on
-    the check's input and wrong on the hidden ones, so it fails; the notebooks' other exercises still pass."""
-    typed = {name: answers for name, answers in _typed_answers().items() if _only([name])}
-    if not typed:
-        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out notebooks 00 and 06")
-    folder = tmp_path / "typed"
-    folder.mkdir()
-    for name, answers in typed.items():
-        path = NB_DIR / name
-        ref = read_reference(path)
-        nb = json.loads(path.read_text(encoding="utf-8"))
+def _cheats(tmp_path):
+    """One student handing in notebooks 00 and 01 with the CHEATS in place of their exercises' answers."""
+    out = tmp_path / "cheat"
+    out.mkdir()
+    for name, cheats in CHEATS.items():
+        if ONLY and not _only([name]):
+            continue
+        ref = read_reference(NB_DIR / name)
+        nb = json.loads((NB_DIR / name).read_text(encoding="utf-8"))
         for cell, rc in zip(nb["cells"], ref.cells):
-            if rc.role == "exercise" and rc.exercise in answers:
-                function, value = answers[rc.exercise]
-                assert f"`{function}`" in ref.exercises[rc.exercise].task, (rc.exercise, function)
+            if rc.role == "exercise" and rc.exercise in cheats:
                 head = [ln for ln in ref.exercises[rc.exercise].stub.splitlines(keepends=True) if ln.startswith("# ")]
-                cell["source"] = "".join(head) + (f"def {function}(*inputs):\n"
-                                                  f"    return np.array({np.asarray(value).tolist()!r})\n")
-        (folder / name).write_text(json.dumps(nb), encoding="utf-8")
-    report = grader.grade(folder, "typed", prepared=True)
-    for name, answers in typed.items():
+                cell["source"] = "".join(head) + cheats[rc.exercise]
+        (out / name).write_text(json.dumps(nb), encoding="utf-8")
+    return out
+
+
+def test_library_routes_past_the_static_scan_fail(grader, folders):
+    """Each cheat of CHEATS fails by the run-time guard of its exercise's list, which names the route; the other
+    exercises of its notebook are graded as usual."""
+    names = [n for n in CHEATS if _only([n])]
+    if not names:
+        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out notebooks 00 and 01")
+    report = grader.grade(folders["cheat"], "cheat", prepared=True)
+    for name in names:
         by = {e.id: e for e in report.exercises if e.notebook == name}
-        for ex_id in answers:
-            assert by[ex_id].result == "FAIL" and by[ex_id].reason.startswith(HIDDEN_WRONG), report.table()
-        assert all(e.result == "pass" for k, e in by.items() if k not in answers and e.result != "manual"), \
+        for ex_id in CHEATS[name]:
+            assert by[ex_id].result == "FAIL" and CAUGHT_AS[ex_id] in by[ex_id].reason, report.table()
+        assert all(e.result == "pass" for k, e in by.items() if k not in CHEATS[name] and e.result != "manual"), \
             report.table()
+
+
+#: Exercises once answered by one number (or array) for everyone, now functions graded on hidden inputs.
+TYPED_IN = {"00_setup_check.ipynb": ("ex00_1",), "06_pd_stability.ipynb": ("ex06_1", "ex06_4", "ex06_6", "ex06_7"),
+            "07_adaptive_stc.ipynb": ("ex07_3",), "08_identification.ipynb": ("ex08_2",),
+            "09_your_robot.ipynb": ("ex09_3",)}
+
+
+def _typed_in(tmp_path, visible):
+    """The reference notebooks of TYPED_IN, each of whose listed functions returns the answer its check cell
+    handed over in the trusted run (``visible``: notebook -> exercise id -> payloads) as a constant, whatever
+    its inputs: the number a student computed elsewhere and typed in."""
+    out = tmp_path / "typed"
+    out.mkdir()
+    typed = {}
+    for name, ids in TYPED_IN.items():
+        if ONLY and not _only([name]):
+            continue
+        ref = read_reference(NB_DIR / name)
+        nb = json.loads((NB_DIR / name).read_text(encoding="utf-8"))
+        for cell, rc in zip(nb["cells"], ref.cells):
+            if rc.role == "exercise" and rc.exercise in ids:
+                stub = ref.exercises[rc.exercise].stub
+                (payload,) = visible[name][rc.exercise]
+                kind, value = decode(payload["answer"])
+                assert kind == "array", (rc.exercise, kind)
+                head = "".join(ln for ln in stub.splitlines(keepends=True) if ln.startswith("# "))
+                function = re.search(r"^def (\w+)\(", stub, re.M).group(1)
+                assert f"`{function}" in ref.exercises[rc.exercise].task, (rc.exercise, function)
+                cell["source"] = (f"{head}def {function}(*args, **kwargs):\n"
+                                  f"    return np.array({np.asarray(value).tolist()!r})\n")
+                typed[rc.exercise] = name
+        (out / name).write_text(json.dumps(nb), encoding="utf-8")
+    return out, typed
+
+
+def test_a_typed_constant_passes_the_check_but_fails_the_hidden_one(grader, folders, tmp_path):
+    """Each function of TYPED_IN returning its check's visible answer as a constant is right on the check's input
+    and wrong on the hidden ones, so it fails with that reason; the notebooks' other exercises still pass."""
+    visible = {name: grader._expected[name]["visible"] for name in TYPED_IN if name in grader._expected}
+    typed_dir, typed = _typed_in(tmp_path, visible)
+    if not typed:
+        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out every notebook of TYPED_IN")
+    report = grader.grade(typed_dir, "typed")
+    for e in report.exercises:
+        if e.notebook not in TYPED_IN or e.result == "manual":
+            continue
+        if e.id in typed:
+            assert e.result == "FAIL" and e.reason.startswith(HIDDEN_WRONG), report.table()
+        else:
+            assert e.result == "pass", report.table()
