@@ -882,38 +882,66 @@ def _seal() -> None:
     sys.modules[__name__].__class__ = _SealedModule
 
 
-def _guard_hook(info) -> None:
-    """IPython pre_run_cell hook: an exercise cell's NOT ALLOWED list holds until its checks have run."""
+#: Exercise id -> its not-allowed names, as its exercise cell last ran in this kernel: what its check cells
+#: put back on.
+_CELL_GUARDS: dict = {}
+#: The first line of an exercise cell, and a check (or hidden check) cell's line naming its exercise.
+_EXERCISE_LINE_RE = re.compile(r"#\s*EXERCISE (ex\d{2}_\d+)")
+_CHECK_LINE_RE = re.compile(r"^# (?:CHECK|HIDDEN) (ex\d{2}_\d+)", re.M)
+
+
+def _guard_cell(info) -> None:
+    """IPython pre_run_cell hook: the not-allowed guard is on while an exercise's cell runs, and while a
+    check cell of an exercise whose cell has run in this kernel runs; any other cell runs without it.
+
+    :func:`_guard_off` (post_run_cell) switches it off again after every cell, so nothing that runs between
+    cells (a widget's callback, reached by a message from the browser) ever meets an exercise's guard."""
+    import sys
+
+    _allow()
     src = getattr(info, "raw_cell", "") or ""
-    first = src.lstrip().split("\n", 1)[0]
-    m = re.match(r"#\s*EXERCISE (ex\d{2}_\d+)", first)
+    m = _EXERCISE_LINE_RE.match(src.lstrip().split("\n", 1)[0])
     if m:
+        exercise_id = m.group(1)
+        _CELL_GUARDS.pop(exercise_id, None)
         try:
-            names = forbidden_names(src)
-            if names:
-                _forbid(m.group(1), names)
-            else:
-                _allow()
-        except (ValueError, AttributeError):
-            _allow()
+            _CELL_GUARDS[exercise_id] = forbidden_names(src)
+        except ValueError as exc:
+            print(f"{exercise_id}: its NOT ALLOWED line is not applied in this kernel: {exc}", file=sys.stderr)
+            return
+    else:
+        m = _CHECK_LINE_RE.search(src)
+        exercise_id = m.group(1) if m else None
+    names = _CELL_GUARDS.get(exercise_id)
+    if not names:
         return
-    m = re.search(r"^# (CHECK|HIDDEN) (ex\d{2}_\d+)", src, re.M)
-    if m and _ACTIVE_ID and _ACTIVE_ID[-1] == m.group(2):
-        return
-    if _ACTIVE_ID:
-        _allow()
-
-
-def _install_guards() -> None:
     try:
-        ip = get_ipython()  # noqa: F821
-    except NameError:
-        return
+        _forbid(exercise_id, names)
+    except (ValueError, AttributeError, ImportError) as exc:
+        _allow()
+        print(f"{exercise_id}: its NOT ALLOWED line is not applied in this kernel: {exc}", file=sys.stderr)
+
+
+def _guard_off(result=None) -> None:
+    """IPython post_run_cell hook: the guard off after every cell, however it ended (IPython runs this hook
+    when the cell raised or was interrupted too)."""
+    _allow()
+
+
+def _install_guards(ip=None) -> None:
+    """Register :func:`_guard_cell` and :func:`_guard_off` with the running IPython (or ``ip``), once; not in a
+    kernel the grader runs, where the grader sets the guard around each exercise's cells itself."""
+    if ip is None:
+        try:
+            ip = get_ipython()  # noqa: F821
+        except NameError:
+            return
     if ip is None or os.environ.get(GRADING_ENV) == "1":
         return
     events = ip.events
-    if _guard_hook not in events.callbacks.get("pre_run_cell", []):
-        events.register("pre_run_cell", _guard_hook)
+    for event, hook in (("pre_run_cell", _guard_cell), ("post_run_cell", _guard_off)):
+        if hook not in events.callbacks.get(event, []):
+            events.register(event, hook)
 
 
 _install_guards()
