@@ -8,6 +8,10 @@ a slider redraws everything in the kernel, synchronously; the time of each updat
 (slider change to the last command acknowledged by the meshcat server) is kept in
 :attr:`JointSliders.latencies`.
 
+A control's callback runs when the browser moves it, outside any cell, where an exception would be lost
+in the kernel's log: every callback here shows what it raised in its own panel instead, type, message and
+the traceback folded under them (:class:`course_lib.viz.CallbackErrors`).
+
 The sliders adapt in both directions: when the median of the last five updates
 exceeds ``budget_s`` (50 ms by default) the kernel is busy, and the sliders send
 their value on release only (``continuous_update = False``: the drag's values are
@@ -81,6 +85,8 @@ class JointSliders:
         ``sliders[i]`` is joint i+1 [rad].
     table : ipywidgets.HTML
         The frame table, P and the Euler angles.
+    errors : course_lib.viz.CallbackErrors
+        What a slider's callback raised (a redraw that failed), shown under the table.
     widget : ipywidgets.VBox
         Everything, ready to display.
     latencies : list of float
@@ -132,14 +138,16 @@ class JointSliders:
         self._fixed = self._scene is not None and not self.viewer.live
         if self._fixed:
             self._set_throttled(True)
+        self.errors = viz.CallbackErrors()
         # the sliders' column never shrinks below its content: readouts stay whole
-        panel = w.VBox(self.sliders + [self.table], layout=w.Layout(flex="0 0 auto", width="440px"))
+        panel = w.VBox(self.sliders + [self.table, self.errors.widget], layout=w.Layout(flex="0 0 auto", width="440px"))
         self.widget = w.HBox([panel] + ([self._scene] if self._scene is not None else []),
                              layout=w.Layout(width="100%", flex_flow="row wrap", align_items="flex-start"))
         self._muted = False
         self._set_throttled(self.throttled)
+        on_change = self.errors.wrap(self._on_change, "the arm and the table still show the previous angles")
         for s in self.sliders:
-            s.observe(self._on_change, names="value")
+            s.observe(on_change, names="value")
         self.update()
 
     @property
@@ -250,11 +258,16 @@ class ParameterExplorer:
         Seconds per update (run, plot, arm), measured with ``clock``.
     parts : list of (run, plot, arm) seconds
         The same updates split into their three parts.
+    errors : course_lib.viz.CallbackErrors
+        What an update started by a control raised (``run`` or ``draw`` failing), shown under the controls;
+        the plot and the arm then still show the previous values.
     widget : ipywidgets.VBox
     """
 
     def __init__(self, run, controls: dict, draw, viewer=None, trajectory=None, figsize=(8.0, 3.2), clock=None):
         import ipywidgets as w
+
+        from .viz import CallbackErrors
 
         if not callable(run) or not callable(draw):
             raise TypeError("run and draw must be callables: run(**values) -> result, draw(result, fig)")
@@ -270,12 +283,16 @@ class ParameterExplorer:
         self.playback = None
         self.image = w.Image(format="png", layout=w.Layout(max_width="100%"))
         self.status = w.HTML()
+        self.errors = CallbackErrors()
+        on_change = self.errors.wrap(lambda change: self.update(),
+                                     "the plot and the arm still show the previous values")
         for c in self.controls.values():
             if hasattr(c, "continuous_update"):
                 c.continuous_update = False     # a simulation per value: on release only
             c.style.description_width = "initial"
-            c.observe(lambda change: self.update(), names="value")
-        column = w.VBox(list(self.controls.values()) + [self.status], layout=w.Layout(flex="0 0 auto", width="360px"))
+            c.observe(on_change, names="value")
+        column = w.VBox(list(self.controls.values()) + [self.status, self.errors.widget],
+                        layout=w.Layout(flex="0 0 auto", width="360px"))
         parts = [w.HBox([column, self.image], layout=w.Layout(flex_flow="row wrap", align_items="flex-start"))]
         self._scene = None
         if viewer is not None:

@@ -261,3 +261,75 @@ def test_parameter_explorer_reruns_and_redraws_plot_and_arm():
     assert "run the cell to use them" in bundle["text/html"] and "amplitude = 1.5" in bundle["text/plain"]
     with pytest.raises(ValueError, match="at least one"):
         ParameterExplorer(run, {}, draw)
+
+
+def _shown_error(errors, kind: str, message: str, what: str) -> None:
+    """The panel shows the error: visible, its type and message in one line, what was not done, the traceback."""
+    html = errors.widget.value
+    assert errors.widget.layout.display != "none" and type(errors.last).__name__ == kind
+    assert f"<b>{kind}: {message}</b>" in html and what in html, html
+    assert "<details><summary>traceback</summary>" in html and "Traceback (most recent call last)" in html
+
+
+def test_a_parameter_explorers_callback_shows_its_error_in_the_panel():
+    """A control's callback that raises (as notebook 05's did under a lingering not-allowed guard) shows the
+    error under the controls, the previous plot kept; the next good value redraws and clears it."""
+    from types import SimpleNamespace
+
+    import ipywidgets
+
+    from course_lib.widgets import ParameterExplorer
+
+    def run(offset):
+        if offset > 1.0:
+            raise RuntimeError(f"no run for offset {offset:g} <rad>")
+        t = np.linspace(0.0, 1.0, 21)
+        return SimpleNamespace(t=t, q=np.outer(t, [offset, 0.0]))
+
+    def draw(result, fig):
+        fig.add_subplot().plot(result.t, result.q[:, 0])
+
+    robot = load_robot("planar_2r")
+    slider = ipywidgets.FloatSlider(value=0.5, min=0, max=2, step=0.25)
+    explorer = ParameterExplorer(run, {"offset": slider}, draw, viewer=viz.Viewer(robot, live=False))
+    assert explorer.errors.last is None and explorer.errors.widget.layout.display == "none"
+    assert explorer.errors.widget in explorer.widget.children[0].children[0].children    # in the controls' column
+    first = bytes(explorer.image.value)
+    slider.value = 1.5                                   # as the browser sets it: the callback raises
+    _shown_error(explorer.errors, "RuntimeError", "no run for offset 1.5 &lt;rad&gt;",
+                 "the plot and the arm still show the previous values")
+    assert bytes(explorer.image.value) == first
+    slider.value = 0.75
+    assert explorer.errors.last is None and explorer.errors.widget.value == ""
+    assert explorer.errors.widget.layout.display == "none" and bytes(explorer.image.value) != first
+
+
+def test_joint_sliders_and_playback_show_a_callbacks_error_in_their_panel(monkeypatch):
+    from types import SimpleNamespace
+
+    robot = load_robot("planar_2r")
+    panel = JointSliders(robot, viewer=viz.Viewer(robot, live=False), scene=False)
+    good_show = panel.viewer.show
+
+    def show(q):
+        if q[0] > 1.0:
+            raise ValueError(f"cannot draw q1 = {q[0]:.3f} rad")
+        good_show(q)
+
+    monkeypatch.setattr(panel.viewer, "show", show)
+    panel.sliders[0].value = float(90 * panel.sliders[0].step)
+    _shown_error(panel.errors, "ValueError", "cannot draw q1 = 1.571 rad",
+                 "the arm and the table still show the previous angles")
+    panel.sliders[0].value = 0.0
+    assert panel.errors.last is None and panel.errors.widget.layout.display == "none"
+
+    viewer = viz.Viewer(robot, live=False)
+    viewer.animate(SimpleNamespace(t=np.linspace(0, 2, 21), q=np.outer(np.linspace(0, 2, 21), [1.0, 0.0])))
+    playback = viewer.playback
+    monkeypatch.setattr(viewer, "show", show)
+    late, early = (int(np.argmin(np.abs(playback.t - s))) for s in (1.5, 0.5))
+    playback.slider.value = late                         # t = 1.5 s, q1 = 1.5 rad: the redraw raises
+    _shown_error(playback.errors, "ValueError", "cannot draw q1 = 1.500 rad", "this frame was not drawn")
+    assert playback.errors.widget in playback.widget.children
+    playback.slider.value = early
+    assert playback.errors.last is None and playback.label.value.startswith("t = 0.50 s")

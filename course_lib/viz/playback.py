@@ -80,13 +80,16 @@ class Playback:
         The same index (linked in the browser), labelled with the time.
     speed : ipywidgets.Dropdown
         Multiple of real time (:data:`SPEEDS`).
-    widget : ipywidgets.HBox
+    errors : course_lib.viz.callbacks.CallbackErrors
+        What a control's callback raised, shown under the controls.
+    widget : ipywidgets.VBox
         Everything, ready to display.
     """
 
     def __init__(self, viewer, result, fps: float = 30.0, max_frames: int = 600):
         import ipywidgets as w
 
+        from .callbacks import CallbackErrors
         from .display import check_result
 
         t, q = check_result(result, viewer.robot.n)
@@ -102,11 +105,14 @@ class Playback:
         self.speed = w.Dropdown(options=[(f"{s:g} x", s) for s in SPEEDS], value=1.0, description="speed",
                                 style={"description_width": "initial"}, layout=w.Layout(width="130px"))
         w.jslink((self.play, "value"), (self.slider, "value"))
-        self.play.observe(self._on_frame, names="value")      # the browser's changes: draw, never write back
-        self.slider.observe(self._on_frame, names="value")
-        self.speed.observe(self._on_speed, names="value")
-        self.widget = w.HBox([self.play, self.slider, self.label, self.speed],
-                             layout=w.Layout(width="100%", align_items="center"))
+        self.errors = CallbackErrors()
+        on_frame = self.errors.wrap(self._on_frame, "this frame was not drawn")
+        self.play.observe(on_frame, names="value")      # the browser's changes: draw, never write back
+        self.slider.observe(on_frame, names="value")
+        self.speed.observe(self.errors.wrap(self._on_speed, "the speed was not changed"), names="value")
+        controls = w.HBox([self.play, self.slider, self.label, self.speed],
+                          layout=w.Layout(width="100%", align_items="center"))
+        self.widget = w.VBox([controls, self.errors.widget], layout=w.Layout(width="100%"))
         self.frame = -1
         self.goto(0)
         self._fps, self._max_frames = fps, max_frames
