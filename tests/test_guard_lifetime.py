@@ -76,12 +76,19 @@ def _collect(kc, msg_id: str, out: dict, timeout: float = 60) -> dict:
             return out
 
 
+def _reply(kc, msg_id: str, timeout: float = 60) -> dict:
+    """The shell reply to ``msg_id`` (replies to the start-up's kernel_info requests may still be queued)."""
+    end = time.monotonic() + timeout
+    while True:
+        reply = kc.get_shell_msg(timeout=max(end - time.monotonic(), 0.1))
+        if reply["parent_header"].get("msg_id") == msg_id:
+            return reply
+
+
 def _run(kc, code: str, timeout: float = 60) -> dict:
     msg_id = kc.execute(code)
     out = _collect(kc, msg_id, {"stdout": "", "ename": None}, timeout)
-    reply = kc.get_shell_msg(timeout=timeout)
-    assert reply["parent_header"]["msg_id"] == msg_id
-    out["status"] = reply["content"]["status"]
+    out["status"] = _reply(kc, msg_id, timeout)["content"]["status"]
     return out
 
 
@@ -97,7 +104,8 @@ def _move_slider(kc, value: int) -> str:
 
 def test_the_guard_is_on_in_the_exercise_cell_and_off_once_it_has_raised(kernel):
     _, kc = kernel
-    out = _run(kc, EXERCISE.format(body='print(probe())\nraise NotImplementedError("Exercise ex05_9: not attempted yet")'))
+    stub = 'raise NotImplementedError("Exercise ex05_9: not attempted yet")'
+    out = _run(kc, EXERCISE.format(body=f"print(probe())\n{stub}"))
     assert out["stdout"].strip() == REFUSED and out["ename"] == "NotImplementedError", out
     assert _move_slider(kc, 1) == OK
 
@@ -113,7 +121,7 @@ def test_the_guard_is_off_once_the_exercise_cell_is_interrupted(kernel):
             out["stdout"] += msg["content"]["text"]
     km.interrupt_kernel()
     _collect(kc, msg_id, out)
-    assert kc.get_shell_msg(timeout=60)["content"]["status"] == "error"
+    assert _reply(kc, msg_id)["content"]["status"] == "error"
     assert out["ename"] == "KeyboardInterrupt", out
     assert _move_slider(kc, 2) == OK
 
