@@ -13,6 +13,9 @@ browser download is never used).  On a copy of notebook 01 in a temporary folder
    websocket; the same path without the token is refused; the run's playback controls play it
    forwards only, to its end.
 
+And the student releases of 05 and 06, left blank: after Run All, a parameter explorer's slider reruns
+and redraws its plot (no exercise's not-allowed guard outlives its cells, and no error is lost).
+
 Every wait is on a condition (an element state, a file on disk, a REST answer), never a sleep.
 Without Chromium or Playwright the test skips with a message; in CI (``CI=true``) it fails.
 """
@@ -332,6 +335,62 @@ def test_viewer_through_the_notebook_servers_proxy(playwright_api, lab_folder):
         irb.scroll_into_view_if_needed()
         assert _arm_pixels(_settled_shot(irb)).sum() > 300
         _plays_forwards(page)
+    finally:
+        browser.close()
+        lab.close()
+
+
+@pytest.mark.parametrize("name", ["05_open_loop_chaos.ipynb", "06_pd_stability.ipynb"])
+def test_parameter_sliders_redraw_after_run_all_of_the_blank_release(playwright_api, tmp_path, name):
+    """The student release of 05 or 06, left blank: after Run All, which ends with the last exercise and its
+    check, moving a slider of the parameter explorer (05: the offset, calling chaos.departure_time; 06: Kp of
+    the arm, calling PDGravityCompensation.linearization) reruns and redraws its plot, with no error in its
+    panel: no exercise's not-allowed guard outlives the exercise's cells."""
+    from course_lib import grading
+
+    p, exe = playwright_api
+    grading.release(tmp_path, NOTEBOOK.parent)
+    lab = Lab(tmp_path, {"COURSE_LIB_VIEWER_PROXY": "direct"})
+    browser = _browser(p, exe)
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        _open(page, lab, name)
+        _run_all(page, tracebacks=True)
+        explorer = page.locator(".widget-vbox:has(> .widget-hbox > img.widget-image)").first
+        image = explorer.locator("img.widget-image").first
+        image.scroll_into_view_if_needed()
+        _wait(lambda: image.evaluate("i => i.complete && i.naturalWidth > 0"), 60, "the explorer's first plot")
+        before, src = _settled_shot(image), image.get_attribute("src")
+        readout = explorer.locator(".widget-slider .widget-readout").first
+        value = readout.inner_text()
+        handle = explorer.locator(".widget-slider .noUi-handle").first
+        handle.scroll_into_view_if_needed()
+        box = handle.bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        for dx in range(10, 81, 10):
+            page.mouse.move(x + dx, y)
+        page.mouse.up()                                  # the explorer's sliders send their value on release
+        _wait(lambda: readout.inner_text() != value, 10, "the slider's readout to change")
+        moved = readout.inner_text()
+        image.scroll_into_view_if_needed()
+        t0 = time.monotonic()
+
+        def redrawn():      # a new picture in the image (its blob URL), and it looks different
+            if image.get_attribute("src") == src:
+                return False
+            img = _rgb(image.screenshot())
+            return img.shape != before.shape or (np.abs(img - before).max(axis=2) > 0.2).sum() > 100
+
+        try:
+            _wait(redrawn, 120, "the explorer's plot to be redrawn", interval=0.5)
+        except AssertionError:
+            shown = explorer.inner_text()
+            raise AssertionError(f"{name}: the slider moved ({value} -> {moved}) but the plot was not redrawn; "
+                                 f"the panel says: {shown[:1500]}") from None
+        print(f"\n{name}: slider {value} -> {moved}, plot redrawn {time.monotonic() - t0:.2f} s after the release")
+        assert explorer.locator("text=NotAllowedError").count() == 0, explorer.inner_text()[:1500]
     finally:
         browser.close()
         lab.close()
