@@ -255,3 +255,17 @@ def test_a_reference_with_an_unknown_group_is_refused(tmp_path):
     toys.write(nb, tmp_path / toys.NAME)
     with pytest.raises(NotebookError, match="unknown group @no_such_group"):
         read_reference(tmp_path / toys.NAME)
+
+
+def test_a_bad_not_allowed_line_is_said_in_the_students_kernel_not_silently_dropped(capsys):
+    from types import SimpleNamespace
+
+    cell = SimpleNamespace(raw_cell="# EXERCISE ex05_8: set `x`\n# NOT ALLOWED: @no_such_group\n"
+                                    "# BEGIN SOLUTION\nx = 1\n# END SOLUTION")
+    exercises._guard_cell(cell)
+    try:
+        err = capsys.readouterr().err
+        assert err.startswith("ex05_8: its NOT ALLOWED line is not applied in this kernel: ") and "@no_such_group" in err
+        assert not exercises._ACTIVE and not exercises._ACTIVE_ID
+    finally:
+        exercises._guard_off()
