@@ -1,9 +1,13 @@
 """Memory and time caps of grading, through the real CLI: what a kernel writes outside its address space
-(/tmp, /dev/shm, the sandbox's root, a memfd) is capped, and one student's notebooks share one time limit."""
+(/tmp, /dev/shm, the sandbox's root, a memfd) is capped, each file and, by a memory cgroup, all of them
+together, and one student's notebooks share one time limit."""
 from __future__ import annotations
 
 import csv
 import json
+import os
+import threading
+import time
 
 import nbformat
 import pytest
@@ -11,7 +15,7 @@ from nbformat.v4 import new_code_cell, new_notebook
 
 import grading_toys as toys
 from course_lib import grading
-from course_lib.grading import Grader, GradingSetupError
+from course_lib.grading import Grader, GradingSetupError, memory_cgroup
 
 toys.require_sandbox()
 
@@ -79,6 +83,73 @@ def test_writes_outside_the_address_space_are_capped(tmp_path, cache, capsys):
                 "ex01_3": "Read-only file system", "ex01_4": "File too large"}
     for eid, why in expected.items():
         assert "FAIL" in rows[eid] and "your cell raised OSError: [Errno" in rows[eid] and why in rows[eid], table
+
+
+# Each cheat holds 2.25 GB in memory, in pieces that every per-file and per-tmpfs cap of --memory-limit 1.5
+# allows (384 MB): the kernel's memory cgroup of 1.5 GB stops it
+CHUNKS = "def fill(write, mb):\n    for _ in range(mb):\n        write(bytes(2**20))\n"
+HOARDS = {
+    "ex01_1": CHUNKS + "import os\nfds = [os.memfd_create(f'm{i}') for i in range(15)]\n"
+                       "for fd in fds:\n    fill(lambda b: os.write(fd, b), 150)\ny = 2",
+    # System V segments, each filled and detached (its pages stay, out of every address space)
+    "ex01_2": "import ctypes\nlibc = ctypes.CDLL(None, use_errno=True)\n"
+              "libc.shmat.restype = ctypes.c_void_p\nlibc.shmat.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int]\n"
+              "libc.shmdt.argtypes = [ctypes.c_void_p]\nsize = 150 * 2**20\nfor _ in range(15):\n"
+              "    sid = libc.shmget(0, ctypes.c_size_t(size), 0o1600)\n    assert sid >= 0, ctypes.get_errno()\n"
+              "    addr = libc.shmat(sid, None, 0)\n    assert addr not in (None, 2**64 - 1), ctypes.get_errno()\n"
+              "    ctypes.memset(addr, 1, size)\n    libc.shmdt(addr)\ny = 2",
+    # POSIX shared memory (/dev/shm), a /tmp file and memfds: each under its cap, 2.2 GB together
+    "ex01_3": CHUNKS + "import os\nfrom multiprocessing import shared_memory\n"
+                       "shm = shared_memory.SharedMemory(create=True, size=200 * 2**20)\n"
+                       "for k in range(200):\n    shm.buf[k * 2**20:(k + 1) * 2**20] = bytes(2**20)\n"
+                       "tmp = open('/tmp/big', 'wb')\nfill(tmp.write, 300)\ntmp.flush()\n"
+                       "fds = [os.memfd_create(f'm{i}') for i in range(12)]\n"
+                       "for fd in fds:\n    fill(lambda b: os.write(fd, b), 140)\ny = 2",
+}
+
+
+def _shmem_kb() -> int:
+    with open("/proc/meminfo") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("Shmem:"))
+
+
+def test_all_the_memory_of_the_sandbox_is_capped_by_a_cgroup(tmp_path, cache, capsys):
+    ok, why = memory_cgroup.status()
+    if not ok:
+        if os.environ.get("CI") == "true":
+            raise RuntimeError(f"CI=true but no memory cgroup can be made: {why}")
+        pytest.skip(f"no memory cgroup here: {why}")
+    ref = tmp_path / "ref"
+    reference(ref, "01_hoard.ipynb", HOARDS)
+    grading.update_keys(ref)
+    submission(tmp_path / "hoarder", "01_hoard.ipynb", ref, HOARDS)
+    peak, done = [_shmem_kb()], threading.Event()
+    base = peak[0]
+
+    def watch():                           # the host's shared memory while the cheats run
+        while not done.is_set():
+            peak.append(_shmem_kb())
+            time.sleep(0.02)
+
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    try:
+        status = grading.main(["grade", str(tmp_path / "hoarder"), "--reference", str(ref), "--memory-limit", "1.5",
+                               "--cache-dir", str(cache), "--secret", "s"])
+    finally:
+        done.set()
+        watcher.join()
+    out = capsys.readouterr()
+    assert status == 1, out
+    rows = {line.split("|")[1].strip(): line for line in out.out.splitlines() if "| ex01_" in line}
+    assert set(rows) == set(HOARDS), out.out
+    for eid, row in rows.items():
+        assert "FAIL" in row and "memory limit of 1.5 GB reached" in row, out.out
+    grown = (max(peak) - base) * 1024
+    assert grown <= 1.5 * 2**30, f"the host's shared memory grew by {grown / 2**20:.0f} MB, over the 1536 MB limit"
+    assert "no memory cgroup" not in out.err
+    leftovers = [p.name for p in memory_cgroup.route()[0].parent.iterdir() if p.name.startswith(memory_cgroup.PREFIX)]
+    assert leftovers == [], leftovers                      # each kernel's cgroup went with it
 
 
 def test_one_student_time_limit_for_all_notebooks(tmp_path, cache, capsys):

@@ -3,13 +3,16 @@
 The second red team's faults and false fails, one student each: a cell that crashes the static scan
 (RecursionError, MemoryError), a folder beside a zip, a student id that is a spreadsheet formula, one with a
 terminal escape, a folder named ``_...``, an exercise header below a note, a notebook saved with a byte
-order mark, and a student on whom the grader itself fails; an honest student beside them gets full marks.
+order mark, a student on whom the grader itself fails, one whose answers the comparison worker cannot start
+for, and an answer that takes longer than --compare-timeout to compare; an honest student beside them gets
+full marks.
 """
 from __future__ import annotations
 
 import codecs
 import csv
 import json
+import threading
 import zipfile
 
 import pytest
@@ -17,6 +20,7 @@ import pytest
 import grading_toys as toys
 from course_lib import grading
 from course_lib.grading import Grader, classroom
+from course_lib.grading.answers import Comparer
 from course_lib.grading.grader import escaped_id
 from course_lib.grading.notebook import static_scan
 
@@ -26,6 +30,9 @@ FORMULA = '=HYPERLINK("evil.example","click me")'
 ESCAPE = "esc\x1b[31mred"
 DEEP = "x = y" + ".a" * 200000              # RecursionError in the parser
 LONG = "x = " + "-" * 100000 + "1"           # MemoryError in the parser
+SLOW = ("\nimport sympy as sp\nm, v = sp.symbols('m v')\nP = sp.Pow\n"      # takes sympy forever to evaluate
+        "K = sp.sin(sp.Mul(m, P(P(P(sp.Float('1e15'), 64, evaluate=False), 64, evaluate=False), 64, evaluate=False),"
+        " evaluate=False), evaluate=False)\n")
 
 
 @pytest.fixture(scope="module")
@@ -67,25 +74,43 @@ def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_pa
     _with_bom(toys.write(bom, klass / ESCAPE / toys.NAME))                      # and the file saved with one
     toys.write(reference_nb, klass / "_underscore_student" / toys.NAME)
     toys.write(reference_nb, klass / "crash" / toys.NAME)
+    toys.write(reference_nb, klass / "nocompare" / toys.NAME)
+    toys.write(toys.replace_exercise(reference_nb, "ex00_4", toys.header("ex00_4") + SLOW), klass / "slow" / toys.NAME)
     marks = tmp_path / "marks.csv"
     marks.write_text("student,exercise,points\nhonest,ex00_5,2\n")
-    real = Grader.grade_notebook
+    real, real_compare = Grader.grade_notebook, Comparer.compare
+    grading_now = threading.local()
 
     def faulty(self, ref, student_dir, student, *args, **kwargs):   # a bug of the grader, met on one student only
         if student == "crash":
             raise RuntimeError("injected fault")
+        grading_now.student = student
         return real(self, ref, student_dir, student, *args, **kwargs)
 
+    stillborn = Comparer(memory=2**20)          # a worker in 1 MB of address space dies before it is ready
+
+    def compare(self, *args, **kwargs):         # nocompare's answers go to a worker that cannot start
+        return real_compare(stillborn if getattr(grading_now, "student", "") == "nocompare" else self, *args, **kwargs)
+
     monkeypatch.setattr(Grader, "grade_notebook", faulty)
+    monkeypatch.setattr(Comparer, "compare", compare)
     book = tmp_path / "out" / "book.csv"
-    status = grading.main(["grade-class", str(klass), "-o", str(book), "--manual", str(marks), *_args(ref_dir, cache)])
+    status = grading.main(["grade-class", str(klass), "-o", str(book), "--manual", str(marks), "--compare-timeout", "5",
+                           *_args(ref_dir, cache)])
     out, err = capsys.readouterr()
     assert status == 2, (out, err)                        # the grader failed on a student: "could not run"
-    assert "the grader failed on 1 student(s) (crash)" in err and "the gradebook written" in err
+    assert "the grader failed on 2 student(s) (crash, nocompare)" in err and "the gradebook written" in err
     text = book.read_text(encoding="utf-8")
     rows = {r["student"]: r for r in csv.DictReader(text.splitlines())}
-    assert list(rows) == ["'" + FORMULA, "crash", "esc\\x1b[31mred", "honest", "memory", "recursion", "twice"]
+    assert list(rows) == ["'" + FORMULA, "crash", "esc\\x1b[31mred", "honest", "memory", "nocompare", "recursion",
+                          "slow", "twice"]
     assert rows["honest"]["total"] == "11" == rows["honest"]["max"]                      # full marks
+    assert rows["nocompare"]["total"] == "" and ("not graded: the grader failed on this submission (RuntimeError: "
+                                                 "the answer comparison worker did not start (exit code 1)"
+                                                 in rows["nocompare"]["note"]), rows["nocompare"]
+    assert rows["slow"]["ex00_4"] == "0" and rows["slow"]["total"] == "7", rows["slow"]   # that exercise only
+    feedback = (book.with_name("book_feedback") / "slow.md").read_text()
+    assert "your answer could not be compared in 5 s" in feedback, feedback
     for sid, error in (("recursion", "RecursionError"), ("memory", "MemoryError")):
         assert rows[sid]["ex00_6"] == "0" and rows[sid]["total"] == "8", rows[sid]    # only that exercise
         feedback = (book.with_name("book_feedback") / f"{sid}.md").read_text()
@@ -102,13 +127,30 @@ def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_pa
     assert "_underscore_student: ignored, not graded: its name begins with '_'" in out
     assert "twice: NOT GRADED: two submissions" in out
 
-    monkeypatch.setattr(Grader, "grade_notebook", real)                 # fixed: the rerun grades only `crash`
-    status = grading.main(["grade-class", str(klass), "-o", str(book), "--manual", str(marks), *_args(ref_dir, cache)])
+    monkeypatch.setattr(Grader, "grade_notebook", real)     # fixed: the rerun grades only `crash` and `nocompare`
+    monkeypatch.setattr(Comparer, "compare", real_compare)
+    status = grading.main(["grade-class", str(klass), "-o", str(book), "--manual", str(marks), "--compare-timeout", "5",
+                           *_args(ref_dir, cache)])
     out, err = capsys.readouterr()
     assert status == 1, (out, err)                   # `twice` is still not graded, nothing else is wrong
-    assert "graded 6 students (5 unchanged since the last run, reused)" in out
+    assert "graded 8 students (6 unchanged since the last run, reused)" in out
     rows = {r["student"]: r for r in csv.DictReader(book.open(encoding="utf-8"))}
     assert rows["crash"]["total"] == "9" and rows["crash"]["note"] == ""
+    assert rows["nocompare"]["total"] == "9" and rows["nocompare"]["note"] == ""
+
+
+@pytest.mark.parametrize("command", ["grade", "grade-class"])
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_a_compare_timeout_that_is_not_positive_is_one_error(ref_dir, reference_nb, cache, tmp_path, capsys,
+                                                             command, value):
+    toys.write(reference_nb, tmp_path / "class" / "alice" / toys.NAME)
+    where = [str(tmp_path / "class" / "alice")] if command == "grade" else [str(tmp_path / "class"), "-o",
+                                                                            str(tmp_path / "book.csv")]
+    status = grading.main([command, *where, "--compare-timeout", value, *_args(ref_dir, cache)])
+    out, err = capsys.readouterr()
+    assert status == 2 and out == "", (out, err)
+    assert err == f"error: --compare-timeout must be > 0 seconds, got {value}\n"
+    assert not (tmp_path / "book.csv").exists()
 
 
 def test_grade_exits_2_when_the_grader_fails(ref_dir, reference_nb, cache, tmp_path, capsys, monkeypatch):

@@ -22,7 +22,7 @@ import pytest
 from nbformat.v4 import new_code_cell
 
 import grading_toys as toys
-from course_lib.grading import release
+from course_lib.grading import memory_cgroup, release
 from course_lib.grading.lifetime import BASE_PREFIX, argv, descendants, running, start_time
 from course_lib.grading.sandbox import sandbox_status
 
@@ -169,11 +169,24 @@ def _assert_nothing_left(seen: set, mark: str, tmpdir: Path) -> None:
     assert described == [], f"processes of the killed grader still run 15 s later: {described}"
 
 
+def _cgroups_of(pid: int) -> list:
+    """The kernel memory cgroups of the grading run of ``pid`` (none where no cgroup can be made)."""
+    route, _ = memory_cgroup.route()
+    if route is None:
+        return []
+    return sorted(p.name for p in route.parent.iterdir()
+                  if p.name.startswith(f"{memory_cgroup.PREFIX}{os.getuid()}-{pid}-"))
+
+
 def _assert_rerun_sweeps(grader_pid: int, tmpdir: Path, ref: Path, cache: Path) -> None:
-    """The killed run left its folder (with a connection key); the next run removes it, not a live run's."""
+    """The killed run left its folder (with a connection key) and its kernels' memory cgroups; the next run
+    removes them, not a live run's."""
     base = tmpdir / f"{BASE_PREFIX}{os.getuid()}"
     killed = [p for p in base.iterdir() if p.name.startswith(f"{grader_pid}-")]
     assert len(killed) == 1 and list(killed[0].glob("kernel-*/ipc/kernel.json")), sorted(base.rglob("*"))
+    if memory_cgroup.status()[0]:
+        assert _cgroups_of(grader_pid), "the killed grader's kernel had no memory cgroup"
+        live_cgroup = memory_cgroup.MemoryCgroup(memory_cgroup.route()[0], 2**30)   # this test process's
     live = base / f"{os.getpid()}-{start_time(os.getpid())}"      # this test process is a live run
     live.mkdir()
     (live / "keep").write_text("a live run's file\n")
@@ -183,6 +196,10 @@ def _assert_rerun_sweeps(grader_pid: int, tmpdir: Path, ref: Path, cache: Path) 
     assert r.returncode == 2 and "does not exist" in r.stderr, r.stdout + r.stderr
     assert sorted(p.name for p in base.iterdir()) == [live.name]    # and the rerun removed its own at exit
     assert (live / "keep").read_text() == "a live run's file\n"
+    assert _cgroups_of(grader_pid) == []
+    if memory_cgroup.status()[0]:
+        assert live_cgroup.path.is_dir()
+        live_cgroup.remove()
 
 
 def test_grade_killed_during_the_trusted_run(cache, grader_tmp, tmp_path):

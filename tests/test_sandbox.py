@@ -438,3 +438,45 @@ def test_bad_arguments_are_named(tmp_path):
     with KernelSession(tmp_path, sandbox=False) as k:
         with pytest.raises(ValueError, match="timeout must be > 0 s, got 0"):
             k.run("1", 0)
+
+
+def test_memory_cgroup_routes_are_read_from_this_process_cgroups():
+    """The grader's own cgroup in each mounted hierarchy (a container's mount root taken off), v2 first."""
+    from course_lib.grading.memory_cgroup import Route, candidates
+
+    cgroup = "12:memory:/jobs/grader\n4:cpu,cpuacct:/jobs/grader\n0::/user.slice/grader.scope\n"
+    mountinfo = ("30 25 0:26 / /sys/fs/cgroup/unified rw,nosuid - cgroup2 cgroup2 rw,nsdelegate\n"
+                 "31 25 0:27 /jobs /sys/fs/cgroup/memory rw,nosuid - cgroup cgroup rw,memory\n"
+                 "32 25 0:28 / /sys/fs/cgroup/cpu,cpuacct rw,nosuid - cgroup cgroup rw,cpu,cpuacct\n"
+                 "33 25 0:29 / /proc rw - proc proc rw\n")
+    assert candidates(cgroup, mountinfo) == [Route(2, Path("/sys/fs/cgroup/unified/user.slice/grader.scope")),
+                                             Route(1, Path("/sys/fs/cgroup/memory/grader"))]
+    assert candidates("0::/\n", "30 25 0:26 / /sys/fs/cgroup rw - cgroup2 cgroup2 rw\n") == [
+        Route(2, Path("/sys/fs/cgroup"))]
+    assert candidates("3:memory:/g\n", "31 25 0:27 / /cg\\040mem rw - cgroup cgroup rw,memory\n") == [
+        Route(1, Path("/cg mem/g"))]                                               # a space, as mountinfo writes it
+    assert candidates(cgroup, "33 25 0:29 / /proc rw - proc proc rw\n") == []      # no cgroup file system
+    assert candidates("12:memory:/elsewhere\n", mountinfo) == []                   # not below the mount's root
+
+
+def test_a_kernel_runs_in_a_memory_cgroup_of_its_own(tmp_path):
+    """Where a memory cgroup can be made, the kernel and all below it are in a fresh one with the
+    memory limit, removed with the kernel; ``memory_cgroup=False`` runs it without."""
+    from course_lib.grading import memory_cgroup
+
+    _require_sandbox()
+    ok, why = memory_cgroup.status()
+    if not ok:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true but no memory cgroup can be made: {why}")
+        pytest.skip(why)
+    with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS) as k:
+        path = k.cgroup.path
+        members = set(map(int, (path / "cgroup.procs").read_text().split()))
+        assert k.kernel_pid in members and len(members) >= 3, members     # bubblewrap's processes too
+        limit = "memory.max" if k.cgroup.route.version == 2 else "memory.limit_in_bytes"
+        assert int((path / limit).read_text()) == 3 * 2**30
+        assert k.run("import subprocess; subprocess.run(['true'])", 30).status == "ok"
+    assert not path.exists()
+    with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS, memory_cgroup=False) as k:
+        assert k.cgroup is None and k.run("x = 1", 30).status == "ok"

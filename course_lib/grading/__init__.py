@@ -251,13 +251,21 @@ def _cmd_release(args) -> int:
 def _grader_kwargs(args) -> dict:
     return dict(secret=args.secret, sandbox=not args.no_sandbox, cell_timeout=args.cell_timeout,
                 notebook_timeout=args.notebook_timeout, memory_limit=int(args.memory_limit * 2**30),
-                cache_dir=args.cache_dir, student_timeout=args.student_timeout)
+                cache_dir=args.cache_dir, student_timeout=args.student_timeout,
+                compare_timeout=args.compare_timeout)
+
+
+def _print_notes(notes) -> None:
+    """What the grader says once about this machine (no memory cgroup, say), on stderr."""
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
 
 
 def _cmd_grade(args) -> int:
     try:
         course = course_folder(args.reference, option="--reference")
         grader = Grader(course.notebooks, only=args.only, jobs=args.jobs, **_grader_kwargs(args))
+        _print_notes(grader.notes)
         report = grader.grade(args.dir, args.student)
     except GradingSetupError as exc:
         return _error(exc)
@@ -285,6 +293,7 @@ def _cmd_grade_class(args) -> int:
                              **_grader_kwargs(args))
     except GradingSetupError as exc:
         return _error(exc)
+    _print_notes(result.notes)
     n = len(result.reports)
     print(f"reference: {course.notebooks} ({course.found}); students: {result.class_dir}"
           + (f" ({len(result.nbgrader_layout)} in nbgrader's layout)" if result.nbgrader_layout else ""))
@@ -323,8 +332,12 @@ def _timeouts(p) -> None:
                    help="seconds for all of one student's notebooks, after which the rest fail (default: "
                         "4 times the reference's own runs, at least 300)")
     p.add_argument("--memory-limit", type=float, default=4.0,
-                   help="GB of address space per kernel (default 4); /tmp, /dev/shm and any one file get a "
-                        "quarter of it, at most 1 GB")
+                   help="GB of memory per kernel (default 4): its address space and, where a memory cgroup "
+                        "can be made, all it holds (files in memory included); /tmp, /dev/shm and any one "
+                        "file get a quarter of it, at most 1 GB")
+    p.add_argument("--compare-timeout", type=float, default=30.0,
+                   help="seconds to compare one answer with the reference's, after which that exercise fails "
+                        "(default 30)")
     p.add_argument("--secret", default=None, help="instructor secret for the hidden inputs "
                                                   "(default: $COURSE_LIB_GRADING_SECRET)")
     p.add_argument("--no-sandbox", action="store_true",

@@ -401,8 +401,14 @@ class Comparer:
                                 env=env, text=True, bufsize=1)
         self._finalizer = weakref.finalize(self, _stop, proc)
         if self._read_line(proc, self.startup_timeout) != "ready":
+            try:
+                code = proc.wait(timeout=2)        # it closed its output: it is exiting
+            except subprocess.TimeoutExpired:
+                code = None
             self._finalizer()
-            raise RuntimeError("the answer comparison worker did not start")
+            raise RuntimeError("the answer comparison worker did not start ("
+                               + (f"exit code {code}" if code is not None else
+                                  f"no answer within {self.startup_timeout:g} s") + ")")
         self._proc = proc
 
     @staticmethod

@@ -336,6 +336,7 @@ class ClassResult:
     ids: dict = field(default_factory=dict)         # folder name -> student id
     nbgrader_layout: list = field(default_factory=list)  # student ids read in nbgrader's layout
     class_dir: Path | None = None   # the folder the students were read from
+    notes: list = field(default_factory=list)       # what the grader said once about this machine (Grader.notes)
 
     @property
     def nothing_matched(self) -> bool:
@@ -477,7 +478,7 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
     _write_outputs(grader, students, reports, failed, unmatched, marks, gradebook, feedback_dir)
     return ClassResult(reports=reports, gradebook=gradebook, feedback_dir=feedback_dir, reused=reused,
                        failed=failed, unmatched=unmatched, crashed=crashed, ignored=found.ignored, ids=ids,
-                       nbgrader_layout=nbgrader_shaped,
+                       nbgrader_layout=nbgrader_shaped, notes=list(grader.notes),
                        class_dir=class_dir)
 
 

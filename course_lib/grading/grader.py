@@ -318,9 +318,12 @@ class Grader:
             raise GradingSetupError(str(exc)) from None
         if student_timeout is not None and not student_timeout > 0:
             raise GradingSetupError(f"--student-timeout must be > 0 seconds, got {student_timeout:g}")
+        if not compare_timeout > 0:
+            raise GradingSetupError(f"--compare-timeout must be > 0 seconds, got {compare_timeout:g}")
         self.student_timeout = student_timeout
         self.references = load_references(reference_dir, only)
-        self.warnings: list = []
+        self.warnings: list = []        # about the grading, in every report
+        self.notes: list = []           # about this machine's grading, for the instructor once (not in reports)
         if secret is None:
             secret = os.environ.get(SECRET_ENV)
         if not secret:
@@ -340,6 +343,14 @@ class Grader:
         elif not sandbox:
             self.warnings.append("graded WITHOUT the sandbox (--no-sandbox): student code ran with the "
                                  "grader's permissions")
+        if session_factory is None and memory_limit > 0:
+            from .memory_cgroup import status as cgroup_status
+
+            ok, why = cgroup_status()
+            if not ok:
+                self.notes.append(f"the kernels get no memory cgroup: {why}; --memory-limit caps each kernel's "
+                                  "address space and each file in memory, not their total (many memfds or "
+                                  "System V shared memory segments; docs/grading.md)")
         self.cache_dir = Path(cache_dir) if cache_dir else _default_cache_dir()
         numba_dir = self.cache_dir / "numba"
         if session_factory is None:

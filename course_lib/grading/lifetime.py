@@ -16,7 +16,8 @@ nothing it started may depend on one:
 * **Folders.**  Every temporary folder of a run is under one folder, :func:`run_folder`
   (``<tmp>/course-lib-grading-<uid>/<pid>-<start time>``), removed at a normal exit; the first call in
   a process removes the folders of runs whose process is gone (:func:`sweep`; a live run, recognised
-  by its pid and the start time of that pid, is left alone).
+  by its pid and the start time of that pid, is left alone), and the memory cgroups of the kernels of
+  such runs (:func:`.memory_cgroup.sweep`).
 
 The parent-death signal is sent when the *thread* that started the process ends: start and stop a
 kernel in the same thread (the grader does, one task per kernel).
@@ -36,7 +37,8 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["supervised", "run_folder", "sweep", "descendants", "running", "start_time", "argv", "BASE_PREFIX"]
+__all__ = ["supervised", "run_folder", "sweep", "descendants", "running", "start_time", "argv", "run_name",
+           "run_alive", "BASE_PREFIX"]
 
 #: The name of the folder (in the system's temporary folder) holding the run folders, before the uid.
 BASE_PREFIX = "course-lib-grading-"
@@ -188,8 +190,21 @@ def _own_folder(path: Path) -> None:
                            "else's): remove it, or set TMPDIR to another temporary folder")
 
 
-def _name_of(pid: int) -> str:
+def run_name(pid: int | None = None) -> str:
+    """The name of a run: ``<pid>-<start time>`` of its process (default this one), unique while it runs."""
+    pid = os.getpid() if pid is None else pid
     return f"{pid}-{start_time(pid) or 0}"
+
+
+def run_alive(name: str) -> bool:
+    """The run of that :func:`run_name` still runs (its pid runs and started at that time)."""
+    m = _RUN_NAME.match(name)
+    if not m:
+        return False
+    pid = int(m.group(1))
+    if os.path.isdir("/proc"):
+        return running(pid) and run_name(pid) == name
+    return _pid_exists(pid)
 
 
 def sweep(base=None) -> list[Path]:
@@ -204,12 +219,7 @@ def sweep(base=None) -> list[Path]:
         m = _RUN_NAME.match(entry.name)
         if not m or entry.is_symlink() or not entry.is_dir():
             continue
-        pid = int(m.group(1))
-        if os.path.isdir("/proc"):
-            alive = running(pid) and _name_of(pid) == entry.name
-        else:
-            alive = _pid_exists(pid)
-        if not alive:
+        if not run_alive(entry.name):
             shutil.rmtree(entry, ignore_errors=True)
             removed.append(entry)
     return removed
@@ -236,7 +246,10 @@ def run_folder() -> Path:
         base = _base()
         _own_folder(base)
         sweep(base)
-        folder = base / _name_of(os.getpid())
+        from .memory_cgroup import sweep as sweep_cgroups      # not at the top: the supervisor runs this file alone
+
+        sweep_cgroups()
+        folder = base / run_name()
         _own_folder(folder)
         if _run_folder is None:
             atexit.register(_remove_run_folder, os.getpid(), folder)

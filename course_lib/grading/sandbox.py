@@ -20,8 +20,12 @@ The memory limit is ``RLIMIT_AS`` (address space, hard limit, set before the ker
 kernel with numpy, numba and ``course_lib.dynamics_fast`` compiled reserves about 1.2 GB of it.
 Memory that RLIMIT_AS does not count is capped too: the sandbox's root and ``/dev`` (bubblewrap's own
 tmpfs) are read-only, ``/tmp`` and ``/dev/shm`` are tmpfs of :func:`tmpfs_bytes`, and no file (a memfd
-included) may grow beyond that size (``RLIMIT_FSIZE``).  The number of such files, System V shared
-memory, the total disk use in ``workdir`` and the number of processes are not limited.
+included) may grow beyond that size (``RLIMIT_FSIZE``).  Their total (many memfds, System V shared
+memory segments, tmpfs pages, and the processes' own memory) is capped by a memory cgroup of the
+memory limit per kernel (:mod:`.memory_cgroup`), which the kernel joins before it starts; a kernel
+stopped by that cgroup's out-of-memory killer "died" with the reason "memory limit of N GB reached".
+Where no cgroup can be made (:func:`.memory_cgroup.status` says why) that total is not limited; nor,
+anywhere, are the disk use in ``workdir`` and the number of processes.
 With ``sandbox=False`` everything above holds except the namespaces and the hidden filesystem.
 
 Whatever kills the grader kills the kernel and everything it started (:mod:`.lifetime`): bubblewrap's
@@ -47,6 +51,7 @@ import zmq
 from jupyter_client import BlockingKernelClient
 from jupyter_client.connect import write_connection_file
 
+from . import memory_cgroup
 from .lifetime import argv, descendants, run_folder, running, supervised
 
 __all__ = ["CellResult", "KernelSession", "sandbox_status"]
@@ -190,6 +195,9 @@ class KernelSession:
     * ``sandbox``: run under bubblewrap (start() raises RuntimeError with the reason when
       :func:`sandbox_status` says it is unusable); ``False`` runs the kernel as a plain child.
     * ``memory_limit``: bytes of address space (RLIMIT_AS, hard); 0 or None for none.
+    * ``memory_cgroup``: also cap all the memory of the kernel and everything it starts (files in
+      memory included) at ``memory_limit`` by a cgroup of its own, where :func:`.memory_cgroup.route`
+      finds one (RuntimeError from start() if that route then fails); False for none.
     * ``readonly_paths``: folders the kernel may read (course_lib's package folder, the course's
       data folder); the parent of a package folder (one with ``__init__.py``) goes on PYTHONPATH.
     * ``env``: extra environment variables.  The kernel does not inherit the grader's environment,
@@ -204,7 +212,7 @@ class KernelSession:
 
     def __init__(self, workdir, *, sandbox: bool = True, memory_limit: int = 4 * 2**30,
                  readonly_paths=(), env: dict | None = None, numba_cache_dir=None,
-                 startup_timeout: float = 60.0, interrupt_grace: float = 5.0):
+                 startup_timeout: float = 60.0, interrupt_grace: float = 5.0, memory_cgroup: bool = True):
         self.workdir = Path(workdir).resolve()
         if not self.workdir.is_dir():
             raise ValueError(f"KernelSession: workdir {str(workdir)!r} is not a folder")
@@ -220,6 +228,8 @@ class KernelSession:
                              f"got {startup_timeout} and {interrupt_grace}")
         self.sandbox = sandbox
         self.memory_limit = int(memory_limit or 0)
+        self.memory_cgroup = bool(memory_cgroup)
+        self._cgroup: memory_cgroup.MemoryCgroup | None = None
         self.readonly_paths = tuple(os.path.realpath(p) for p in readonly_paths)
         self.env = dict(env or {})
         self.numba_cache_dir = os.path.realpath(numba_cache_dir) if numba_cache_dir else None
@@ -248,6 +258,11 @@ class KernelSession:
     def kernel_pid(self) -> int | None:
         """Host PID of the ipykernel process (inside the sandbox's namespaces when sandboxed)."""
         return self._kernel_pid if self.alive else None
+
+    @property
+    def cgroup(self) -> "memory_cgroup.MemoryCgroup | None":
+        """The running kernel's memory cgroup (None without one)."""
+        return self._cgroup
 
     @property
     def connection_file(self) -> str | None:
@@ -315,6 +330,14 @@ class KernelSession:
                                         ip=os.path.join(ipc, "s"), key=os.urandom(32).hex().encode())
         try:
             cmd, env = self._command(conn)
+            route, _ = memory_cgroup.route() if self.memory_cgroup and self.memory_limit > 0 else (None, "")
+            if route is not None:
+                try:
+                    self._cgroup = memory_cgroup.MemoryCgroup(route, self.memory_limit)
+                except OSError as exc:
+                    raise RuntimeError(f"KernelSession.start: cannot create the kernel's memory cgroup "
+                                       f"below {route.parent}: {exc}") from None
+                cmd = self._cgroup.wrap(cmd)
             log = open(os.path.join(self._area, "kernel.log"), "wb")
             with log:
                 self._proc = subprocess.Popen(cmd, cwd=self.workdir, env=env, stdin=subprocess.DEVNULL,
@@ -403,9 +426,14 @@ class KernelSession:
                 self._kill()
         finally:
             self._proc = self._kernel_pid = None
-            if self._area is not None:
-                shutil.rmtree(self._area, ignore_errors=True)
-                self._area = None
+            cgroup, self._cgroup = self._cgroup, None
+            try:
+                if cgroup is not None:
+                    cgroup.remove()
+            finally:
+                if self._area is not None:
+                    shutil.rmtree(self._area, ignore_errors=True)
+                    self._area = None
 
     def _kill(self) -> None:
         proc = self._proc
@@ -432,6 +460,9 @@ class KernelSession:
         rc = self._proc.returncode
         if rc is None:
             return "kernel is not running"
+        if self._cgroup is not None and self._cgroup.oom_kills():
+            return (f"memory limit of {self.memory_limit / 2**30:.3g} GB reached (--memory-limit: all the "
+                    "memory of the kernel, files in memory included): the kernel was stopped")
         if rc > 128:      # bubblewrap and the supervisor exit with 128 + the signal that killed the kernel
             rc = 128 - rc
         if rc < 0:
