@@ -191,3 +191,17 @@ def test_default_student_timeout_follows_the_reference_runs(tmp_path):
                   ).student_seconds() == 42
     with pytest.raises(GradingSetupError, match="--student-timeout must be > 0 seconds, got 0"):
         Grader(ref, cache_dir=tmp_path / "c3", student_timeout=0, session_factory=lambda *a: None)
+
+
+def test_without_a_memory_cgroup_the_grader_says_so_once(tmp_path, cache, capsys, monkeypatch):
+    ref = tmp_path / "ref"
+    reference(ref, "01_a.ipynb", ["ex01_1"])
+    monkeypatch.setattr(memory_cgroup, "route", lambda: (None, "no cgroup file system with the memory controller "
+                                                               "is mounted"))
+    status = grading.main(["grade", str(tmp_path / "nobody"), "--reference", str(ref), "--cache-dir", str(cache),
+                           "--secret", "s"])
+    err = capsys.readouterr().err
+    assert status == 2 and "does not exist" in err, err
+    assert err.count("note: the kernels get no memory cgroup: no cgroup file system with the memory controller "
+                     "is mounted; --memory-limit caps each kernel's address space and each file in memory, not "
+                     "their total") == 1, err

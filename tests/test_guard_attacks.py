@@ -42,6 +42,36 @@ def test_a_notebook_that_renames_itself_is_still_the_notebook(guarded):
     assert np.allclose(dynamics.mass_matrix(load_robot("planar_2r"), Q).shape, (2, 2))   # the library still may
 
 
+def test_a_fresh_copy_of_a_module_is_the_notebooks_code():
+    """runpy, or exec of a module's source, gives unguarded copies of its functions.  They are the notebook's
+    code (their globals are no course_lib module's), so a copy that calls a listed function is refused
+    (dynamics.gravity_vector calls the model's, on ex00_1's list); one that computes the answer itself is
+    not (course_lib.reference.rnea): that route remains open (docs/grading.md)."""
+    import runpy
+    import warnings
+
+    import course_lib
+
+    arm = load_robot("planar_2r")
+    exercises._forbid("ex_t", exercises.forbidden_names("# NOT ALLOWED: @gravity\n"))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)        # runpy: the module is imported already
+            copy = runpy.run_module("course_lib.dynamics")
+            reference = runpy.run_module("course_lib.reference")
+        with pytest.raises(exercises.NotAllowedError, match=r"\(ex_t\)"):
+            copy["gravity_vector"](arm, Q)
+        fresh = {"__name__": "copy", "__package__": "course_lib"}
+        exec(compile(inspect.getsource(dynamics), "copy", "exec"), fresh)
+        with pytest.raises(exercises.NotAllowedError, match=r"\(ex_t\)"):
+            fresh["gravity_vector"](arm, Q)
+        packed, zero = course_lib.compile(arm).packed, np.zeros((1, 2))
+        tau = reference["rnea"](packed, zero, zero, zero, arm.gravity)[0]
+    finally:
+        exercises._allow()
+    assert np.allclose(tau, dynamics.gravity_vector(arm, Q), rtol=1e-12, atol=1e-12)
+
+
 def test_a_sealed_guard_cannot_be_replaced():
     exercises._seal()
     try:
