@@ -480,3 +480,32 @@ def test_a_kernel_runs_in_a_memory_cgroup_of_its_own(tmp_path):
     assert not path.exists()
     with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS, memory_cgroup=False) as k:
         assert k.cgroup is None and k.run("x = 1", 30).status == "ok"
+
+
+def test_a_cgroup_v2_kernel_cgroup_writes_the_v2_files(tmp_path):
+    """The v2 protocol on a stand-in folder (the tests' machines mount v1): the memory controller offered to
+    the children, memory.max and memory.swap.max written, the OOM kills read from memory.events."""
+    from course_lib.grading.memory_cgroup import MemoryCgroup, Route
+
+    (tmp_path / "cgroup.controllers").write_text("cpu io memory pids\n")
+    (tmp_path / "cgroup.subtree_control").write_text("cpu\n")
+    real_mkdir = os.mkdir
+
+    def mkdir_with_files(path, *args):          # as cgroupfs does: a new cgroup comes with its files
+        real_mkdir(path, *args)
+        for name in ("memory.max", "memory.swap.max", "cgroup.procs"):
+            Path(path, name).write_text("max\n" if name.startswith("memory") else "")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(os, "mkdir", mkdir_with_files)
+        cg = MemoryCgroup(Route(2, tmp_path), 3 * 2**30)
+    assert (tmp_path / "cgroup.subtree_control").read_text() == "+memory"
+    assert (cg.path / "memory.max").read_text() == str(3 * 2**30)
+    assert (cg.path / "memory.swap.max").read_text() == "0"
+    assert cg.oom_kills() == 0                                    # no memory.events: it cannot tell
+    (cg.path / "memory.events").write_text("low 0\nhigh 0\nmax 12\noom 1\noom_kill 1\n")
+    assert cg.oom_kills() == 1
+    assert cg.wrap(["bwrap", "x"])[-3:] == [str(cg.path / "cgroup.procs"), "bwrap", "x"]
+    (tmp_path / "cgroup.controllers").write_text("cpu io\n")      # memory not delegated: refused, named
+    with pytest.raises(OSError, match="memory controller is not delegated"):
+        MemoryCgroup(Route(2, tmp_path), 2**30)

@@ -12,8 +12,9 @@ killer stops a process in it (the kernel), which :meth:`MemoryCgroup.oom_kills` 
 The routes tried, in order (:func:`route`):
 
 * **cgroup v2** (the unified hierarchy), when the grader's own cgroup offers the ``memory``
-  controller to its children (a delegated subtree, or one where ``+memory`` may be written into
-  ``cgroup.subtree_control``): ``memory.max`` and ``memory.swap.max = 0``;
+  controller to its children, or ``+memory`` may be written into its ``cgroup.subtree_control``
+  (version 2 allows it only for the root or a cgroup holding no process itself: in practice a grader
+  in the root cgroup): ``memory.max`` and ``memory.swap.max = 0``;
 * **cgroup v1**'s ``memory`` controller, when the grader's cgroup in it is writable (root, usually):
   ``memory.limit_in_bytes`` and, where swap is accounted, ``memory.memsw.limit_in_bytes``.
 
