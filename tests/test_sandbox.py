@@ -461,7 +461,7 @@ def test_memory_cgroup_routes_are_read_from_this_process_cgroups():
 
 def test_a_kernel_runs_in_a_memory_cgroup_of_its_own(tmp_path):
     """Where a memory cgroup can be made, the kernel and all below it are in a fresh one with the
-    memory limit, removed with the kernel; ``memory_cgroup=False`` runs it without."""
+    memory limit, removed with the kernel; ``use_cgroup=False`` runs it without."""
     from course_lib.grading import memory_cgroup
 
     _require_sandbox()
@@ -478,7 +478,7 @@ def test_a_kernel_runs_in_a_memory_cgroup_of_its_own(tmp_path):
         assert int((path / limit).read_text()) == 3 * 2**30
         assert k.run("import subprocess; subprocess.run(['true'])", 30).status == "ok"
     assert not path.exists()
-    with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS, memory_cgroup=False) as k:
+    with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS, use_cgroup=False) as k:
         assert k.cgroup is None and k.run("x = 1", 30).status == "ok"
 
 

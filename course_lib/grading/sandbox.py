@@ -195,7 +195,7 @@ class KernelSession:
     * ``sandbox``: run under bubblewrap (start() raises RuntimeError with the reason when
       :func:`sandbox_status` says it is unusable); ``False`` runs the kernel as a plain child.
     * ``memory_limit``: bytes of address space (RLIMIT_AS, hard); 0 or None for none.
-    * ``memory_cgroup``: also cap all the memory of the kernel and everything it starts (files in
+    * ``use_cgroup``: also cap all the memory of the kernel and everything it starts (files in
       memory included) at ``memory_limit`` by a cgroup of its own, where :func:`.memory_cgroup.route`
       finds one (RuntimeError from start() if that route then fails); False for none.
     * ``readonly_paths``: folders the kernel may read (course_lib's package folder, the course's
@@ -212,7 +212,7 @@ class KernelSession:
 
     def __init__(self, workdir, *, sandbox: bool = True, memory_limit: int = 4 * 2**30,
                  readonly_paths=(), env: dict | None = None, numba_cache_dir=None,
-                 startup_timeout: float = 60.0, interrupt_grace: float = 5.0, memory_cgroup: bool = True):
+                 startup_timeout: float = 60.0, interrupt_grace: float = 5.0, use_cgroup: bool = True):
         self.workdir = Path(workdir).resolve()
         if not self.workdir.is_dir():
             raise ValueError(f"KernelSession: workdir {str(workdir)!r} is not a folder")
@@ -228,7 +228,7 @@ class KernelSession:
                              f"got {startup_timeout} and {interrupt_grace}")
         self.sandbox = sandbox
         self.memory_limit = int(memory_limit or 0)
-        self.memory_cgroup = bool(memory_cgroup)
+        self.use_cgroup = bool(use_cgroup)
         self._cgroup: memory_cgroup.MemoryCgroup | None = None
         self.readonly_paths = tuple(os.path.realpath(p) for p in readonly_paths)
         self.env = dict(env or {})
@@ -330,7 +330,7 @@ class KernelSession:
                                         ip=os.path.join(ipc, "s"), key=os.urandom(32).hex().encode())
         try:
             cmd, env = self._command(conn)
-            route, _ = memory_cgroup.route() if self.memory_cgroup and self.memory_limit > 0 else (None, "")
+            route, _ = memory_cgroup.route() if self.use_cgroup and self.memory_limit > 0 else (None, "")
             if route is not None:
                 try:
                     self._cgroup = memory_cgroup.MemoryCgroup(route, self.memory_limit)
