@@ -16,6 +16,7 @@ from nbformat.v4 import new_code_cell, new_notebook
 import grading_toys as toys
 from course_lib import grading
 from course_lib.grading import Grader, GradingSetupError, memory_cgroup
+from course_lib.grading.lifetime import run_name
 
 toys.require_sandbox()
 
@@ -148,7 +149,8 @@ def test_all_the_memory_of_the_sandbox_is_capped_by_a_cgroup(tmp_path, cache, ca
     grown = (max(peak) - base) * 1024
     assert grown <= 1.5 * 2**30, f"the host's shared memory grew by {grown / 2**20:.0f} MB, over the 1536 MB limit"
     assert "no memory cgroup" not in out.err
-    leftovers = [p.name for p in memory_cgroup.route()[0].parent.iterdir() if p.name.startswith(memory_cgroup.PREFIX)]
+    ours = f"{memory_cgroup.PREFIX}{os.getuid()}-{run_name()}-"           # this process's grading run
+    leftovers = [p.name for p in memory_cgroup.route()[0].parent.iterdir() if p.name.startswith(ours)]
     assert leftovers == [], leftovers                      # each kernel's cgroup went with it
 
 
