@@ -438,3 +438,74 @@ def test_bad_arguments_are_named(tmp_path):
     with KernelSession(tmp_path, sandbox=False) as k:
         with pytest.raises(ValueError, match="timeout must be > 0 s, got 0"):
             k.run("1", 0)
+
+
+def test_memory_cgroup_routes_are_read_from_this_process_cgroups():
+    """The grader's own cgroup in each mounted hierarchy (a container's mount root taken off), v2 first."""
+    from course_lib.grading.memory_cgroup import Route, candidates
+
+    cgroup = "12:memory:/jobs/grader\n4:cpu,cpuacct:/jobs/grader\n0::/user.slice/grader.scope\n"
+    mountinfo = ("30 25 0:26 / /sys/fs/cgroup/unified rw,nosuid - cgroup2 cgroup2 rw,nsdelegate\n"
+                 "31 25 0:27 /jobs /sys/fs/cgroup/memory rw,nosuid - cgroup cgroup rw,memory\n"
+                 "32 25 0:28 / /sys/fs/cgroup/cpu,cpuacct rw,nosuid - cgroup cgroup rw,cpu,cpuacct\n"
+                 "33 25 0:29 / /proc rw - proc proc rw\n")
+    assert candidates(cgroup, mountinfo) == [Route(2, Path("/sys/fs/cgroup/unified/user.slice/grader.scope")),
+                                             Route(1, Path("/sys/fs/cgroup/memory/grader"))]
+    assert candidates("0::/\n", "30 25 0:26 / /sys/fs/cgroup rw - cgroup2 cgroup2 rw\n") == [
+        Route(2, Path("/sys/fs/cgroup"))]
+    assert candidates("3:memory:/g\n", "31 25 0:27 / /cg\\040mem rw - cgroup cgroup rw,memory\n") == [
+        Route(1, Path("/cg mem/g"))]                                               # a space, as mountinfo writes it
+    assert candidates(cgroup, "33 25 0:29 / /proc rw - proc proc rw\n") == []      # no cgroup file system
+    assert candidates("12:memory:/elsewhere\n", mountinfo) == []                   # not below the mount's root
+
+
+def test_a_kernel_runs_in_a_memory_cgroup_of_its_own(tmp_path):
+    """Where a memory cgroup can be made, the kernel and all below it are in a fresh one with the
+    memory limit, removed with the kernel; ``use_cgroup=False`` runs it without."""
+    from course_lib.grading import memory_cgroup
+
+    _require_sandbox()
+    ok, why = memory_cgroup.status()
+    if not ok:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true but no memory cgroup can be made: {why}")
+        pytest.skip(why)
+    with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS) as k:
+        path = k.cgroup.path
+        members = set(map(int, (path / "cgroup.procs").read_text().split()))
+        assert k.kernel_pid in members and len(members) >= 3, members     # bubblewrap's processes too
+        limit = "memory.max" if k.cgroup.route.version == 2 else "memory.limit_in_bytes"
+        assert int((path / limit).read_text()) == 3 * 2**30
+        assert k.run("import subprocess; subprocess.run(['true'])", 30).status == "ok"
+    assert not path.exists()
+    with KernelSession(tmp_path, memory_limit=3 * 2**30, readonly_paths=LIB_PATHS, use_cgroup=False) as k:
+        assert k.cgroup is None and k.run("x = 1", 30).status == "ok"
+
+
+def test_a_cgroup_v2_kernel_cgroup_writes_the_v2_files(tmp_path):
+    """The v2 protocol on a stand-in folder (the tests' machines mount v1): the memory controller offered to
+    the children, memory.max and memory.swap.max written, the OOM kills read from memory.events."""
+    from course_lib.grading.memory_cgroup import MemoryCgroup, Route
+
+    (tmp_path / "cgroup.controllers").write_text("cpu io memory pids\n")
+    (tmp_path / "cgroup.subtree_control").write_text("cpu\n")
+    real_mkdir = os.mkdir
+
+    def mkdir_with_files(path, *args):          # as cgroupfs does: a new cgroup comes with its files
+        real_mkdir(path, *args)
+        for name in ("memory.max", "memory.swap.max", "cgroup.procs"):
+            Path(path, name).write_text("max\n" if name.startswith("memory") else "")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(os, "mkdir", mkdir_with_files)
+        cg = MemoryCgroup(Route(2, tmp_path), 3 * 2**30)
+    assert (tmp_path / "cgroup.subtree_control").read_text() == "+memory"
+    assert (cg.path / "memory.max").read_text() == str(3 * 2**30)
+    assert (cg.path / "memory.swap.max").read_text() == "0"
+    assert cg.oom_kills() == 0                                    # no memory.events: it cannot tell
+    (cg.path / "memory.events").write_text("low 0\nhigh 0\nmax 12\noom 1\noom_kill 1\n")
+    assert cg.oom_kills() == 1
+    assert cg.wrap(["bwrap", "x"])[-3:] == [str(cg.path / "cgroup.procs"), "bwrap", "x"]
+    (tmp_path / "cgroup.controllers").write_text("cpu io\n")      # memory not delegated: refused, named
+    with pytest.raises(OSError, match="memory controller is not delegated"):
+        MemoryCgroup(Route(2, tmp_path), 2**30)
