@@ -1,4 +1,4 @@
-"""Benchmark: the model object (compiled backend, numpy reference) against Pinocchio.
+"""Benchmark: the model object (compiled, pure-numpy and reference backends) against Pinocchio.
 
 Run with course_lib installed (``make test`` installs it into ``.venv``)::
 
@@ -14,15 +14,18 @@ dynamics (``pin.aba``) it prints the time per call of
 * ``batch``: time per sample; the model one call on an (N, n) batch, Pinocchio
   a Python loop over the N samples (what a Pinocchio user writes).
 
-Both sides are measured in this process, interleaved: each of ``--repeats``
-rounds times a loop of course_lib calls, then the same loop of Pinocchio calls,
-then (less often) the numpy reference.  A loop is timed in CPU time of this process
-(``time.process_time``: on a shared 2-core machine a loop is often descheduled, and wall time then
+Every column is measured in this process, interleaved: each of ``--repeats``
+rounds times a loop of course_lib calls (the default backend: numba), then the same loop of
+Pinocchio calls, then of the pure-numpy backend (``backend="numpy"``, what a core install
+without numba gets), then (less often) the readable reference (``backend="reference"``).  A loop is
+timed in CPU time of this process (``time.process_time``: on a shared 2-core machine a loop is often descheduled, and wall time then
 measures the scheduler).  The table gives the minimum over the rounds of each side (the round least
 disturbed, as the ``timeit`` documentation recommends) and, for comparison, the ratio of the
 medians, with the load average before and after.  The
 targets (the ratio course_lib / Pinocchio) are <= 2 for a single call and
-<= 0.3 per sample batched; a row prints PASS or FAIL against its target.
+<= 0.3 per sample batched, and for the numpy backend 0.2 ms per single call of inverse
+dynamics and of the mass matrix (issue 23; printed with its ratio to Pinocchio, which is the
+load-tolerant number); a row prints PASS or FAIL against its targets.
 See ``benchmarks/README.md``.
 """
 from __future__ import annotations
@@ -41,15 +44,22 @@ from course_lib.pinocchio_model import pin_mass_matrix, to_pinocchio
 from course_lib.random_robot import random_robot
 
 TARGET = {"single": 2.0, "batch": 0.3}
+#: The numpy backend's target [s per call] for one state's inverse dynamics and mass matrix (issue 23).
+NUMPY_TARGET = {("inverse_dynamics", "single"): 2e-4, ("mass_matrix", "single"): 2e-4}
 
 
 def environment() -> str:
-    import numba
     import pinocchio as pin
+    try:
+        import numba
+    except ImportError:
+        numba_version = "not installed (the default backend is then numpy)"
+    else:
+        numba_version = numba.__version__
 
     lines = [f"python {platform.python_version()} ({platform.python_implementation()}), {platform.platform()}",
              f"cpu: {platform.processor() or platform.machine()}, os.cpu_count() = {os.cpu_count()}",
-             f"numpy {np.__version__}, numba {numba.__version__}, pinocchio {pin.__version__}, "
+             f"numpy {np.__version__}, numba {numba_version}, pinocchio {pin.__version__}, "
              f"course_lib {course_lib.__version__}",
              "threading env: " + ", ".join(f"{k}={os.environ.get(k, '-')}" for k in
                                            ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
@@ -73,8 +83,9 @@ def timed(fn, loops: int) -> float:
     return (time.process_time() - t0) / loops
 
 
-def cases(fast, ref, model, data, N: int, rng):
-    """(function, mode) -> (course_lib callable, pinocchio callable, numpy callable, samples per call)."""
+def cases(fast, fast_numpy, ref, model, data, N: int, rng):
+    """(function, mode) -> (course_lib callable, pinocchio callable, numpy-backend callable, reference callable,
+    samples per call)."""
     import pinocchio as pin
 
     n = fast.n
@@ -90,31 +101,26 @@ def cases(fast, ref, model, data, N: int, rng):
                 f(model, data, *(a[k] for a in arrays))
         return run
 
+    def ours(m, func, *args):
+        method = getattr(m, func)
+        return lambda: method(*args)
+
+    models = (fast, fast_numpy, ref)
     # single calls
-    out["inverse_dynamics", "single"] = (lambda: fast.inverse_dynamics(q1, qd1, qdd1),
-                                         lambda: pin.rnea(model, data, q1, qd1, qdd1),
-                                         lambda: ref.inverse_dynamics(q1, qd1, qdd1), 1)
-    out["mass_matrix", "single"] = (lambda: fast.mass_matrix(q1),
-                                    lambda: pin.crba(model, data, q1),
-                                    lambda: ref.mass_matrix(q1), 1)
-    out["forward_dynamics", "single"] = (lambda: fast.forward_dynamics(q1, qd1, tau1),
-                                         lambda: pin.aba(model, data, q1, qd1, tau1),
-                                         lambda: ref.forward_dynamics(q1, qd1, tau1), 1)
+    for func, pin_f, args in (("inverse_dynamics", pin.rnea, (q1, qd1, qdd1)), ("mass_matrix", pin.crba, (q1,)),
+                              ("forward_dynamics", pin.aba, (q1, qd1, tau1))):
+        a, b, c = (ours(m, func, *args) for m in models)
+        out[func, "single"] = (a, lambda f=pin_f, args=args: f(model, data, *args), b, c, 1)
     # batches: course_lib one call on (N, n), Pinocchio a Python loop (rows of a C array, as a user has)
-    out["inverse_dynamics", "batch"] = (lambda: fast.inverse_dynamics(Q, QD, QDD),
-                                        pin_loop(pin.rnea, Q, QD, QDD),
-                                        lambda: ref.inverse_dynamics(Q, QD, QDD), N)
-    out["mass_matrix", "batch"] = (lambda: fast.mass_matrix(Q),
-                                   pin_loop(pin.crba, Q),
-                                   lambda: ref.mass_matrix(Q), N)
-    out["forward_dynamics", "batch"] = (lambda: fast.forward_dynamics(Q, QD, TAU),
-                                        pin_loop(pin.aba, Q, QD, TAU),
-                                        lambda: ref.forward_dynamics(Q, QD, TAU), N)
+    for func, pin_f, args in (("inverse_dynamics", pin.rnea, (Q, QD, QDD)), ("mass_matrix", pin.crba, (Q,)),
+                              ("forward_dynamics", pin.aba, (Q, QD, TAU))):
+        a, b, c = (ours(m, func, *args) for m in models)
+        out[func, "batch"] = (a, pin_loop(pin_f, *args), b, c, N)
     return out
 
 
 def check_agreement(fast, model, data, rng) -> float:
-    """Largest relative difference course_lib (compiled) vs Pinocchio over rnea, crba, aba at 5 states."""
+    """Largest relative difference of a course_lib model vs Pinocchio over rnea, crba, aba at 5 states."""
     import pinocchio as pin
 
     worst = 0.0
@@ -134,21 +140,26 @@ def run(repeats: int, N: int, single_loops: int):
     for robot in robots:
         model = to_pinocchio(robot)
         data = model.createData()
-        fast, numpy_ref = course_lib.compile(robot), course_lib.compile(robot, "numpy")
+        fast, fast_numpy = course_lib.compile(robot), course_lib.compile(robot, "numpy")
+        ref = course_lib.compile(robot, "reference")
         rng = np.random.default_rng(0)
-        worst = check_agreement(fast, model, data, rng)  # also compiles the kernels
-        print(f"{robot.name}: backend {fast.backend}, max relative difference vs Pinocchio = {worst:.1e}")
-        for (func, mode), (ours, theirs, ref, per) in cases(fast, numpy_ref, model, data, N, rng).items():
-            ours(); theirs(); ref()  # warm up
+        for m in (fast, fast_numpy):
+            worst = check_agreement(m, model, data, rng)  # also compiles the kernels
+            print(f"{robot.name}: backend {m.backend}, max relative difference vs Pinocchio = {worst:.1e}")
+        for (func, mode), (ours, theirs, numpy_, ref_, per) in cases(fast, fast_numpy, ref, model, data, N,
+                                                                     rng).items():
+            ours(); theirs(); numpy_(); ref_()  # warm up
             loops = single_loops if mode == "single" else 1
-            t_ours, t_pin, t_ref = [], [], []
+            t_ours, t_pin, t_np, t_ref = [], [], [], []
             for r in range(repeats):
                 t_ours.append(timed(ours, loops) / per)
                 t_pin.append(timed(theirs, loops) / per)
-                if r < 5:  # the numpy reference is slow; five interleaved repeats are enough
-                    t_ref.append(timed(ref, max(1, loops // 200)) / per)
-            rows.append((robot.name, func, mode, min(t_ours), min(t_pin), min(t_ref),
-                         statistics.median(t_ours) / statistics.median(t_pin)))
+                t_np.append(timed(numpy_, max(1, loops // 20)) / per)
+                if r < 5:  # the reference is slow; five interleaved repeats are enough
+                    t_ref.append(timed(ref_, max(1, loops // 200)) / per)
+            rows.append((robot.name, func, mode, min(t_ours), min(t_pin), min(t_np), min(t_ref),
+                         statistics.median(t_ours) / statistics.median(t_pin),
+                         statistics.median(t_np) / statistics.median(t_pin)))
     return rows
 
 
@@ -166,21 +177,28 @@ def main(argv=None) -> int:
           f"single-call loop = {single_loops} calls\n")
     load_before = os.getloadavg()[0]
     rows = run(repeats, N, single_loops)
-    head = (f"{'robot':<34} {'function':<17} {'mode':<6} {'course_lib':>11} {'pinocchio':>10} {'ratio':>6} "
-            f"{'target':>6}  {'numpy ref':>10} {'ref/pin':>8} {'median ratio':>12}")
+    head = (f"{'robot':<26} {'function':<17} {'mode':<6} {'course_lib':>11} {'pinocchio':>10} {'ratio':>6} "
+            f"{'target':>6}  {'numpy':>10} {'np/pin':>7} {'np target':>9}  {'reference':>10} {'ref/pin':>8} "
+            f"{'median ratios':>13}")
     print(head)
     print("-" * len(head))
     failed = 0
-    for name, func, mode, t_ours, t_pin, t_ref, median_ratio in rows:
+    for name, func, mode, t_ours, t_pin, t_np, t_ref, median_ratio, median_np in rows:
         ratio = t_ours / t_pin
         ok = ratio <= TARGET[mode]
-        failed += not ok
-        print(f"{name[:34]:<34} {func:<17} {mode:<6} {t_ours * 1e6:9.3f}us {t_pin * 1e6:8.3f}us {ratio:6.2f} "
-              f"{TARGET[mode]:5.1f}x  {t_ref * 1e6:8.2f}us {t_ref / t_pin:8.1f} {median_ratio:12.2f}  "
-              f"{'PASS' if ok else 'FAIL'}")
-    print("\ntimes are per call (single) or per sample (batch), minimum over the rounds; ratio = course_lib / "
-          f"pinocchio; load average (1 min) {load_before:.2f} before, {os.getloadavg()[0]:.2f} after")
-    print(f"{len(rows) - failed}/{len(rows)} rows meet their target")
+        np_target = NUMPY_TARGET.get((func, mode))
+        ok_np = np_target is None or t_np <= np_target
+        failed += not (ok and ok_np)
+        np_col = f"{np_target * 1e3:6.1f}ms" if np_target else "-"
+        print(f"{name[:26]:<26} {func:<17} {mode:<6} {t_ours * 1e6:9.3f}us {t_pin * 1e6:8.3f}us {ratio:6.2f} "
+              f"{TARGET[mode]:5.1f}x  {t_np * 1e6:8.2f}us {t_np / t_pin:7.1f} {np_col:>9}  "
+              f"{t_ref * 1e6:8.1f}us {t_ref / t_pin:8.1f} {median_ratio:6.2f} {median_np:6.1f}  "
+              f"{'PASS' if ok and ok_np else 'FAIL'}")
+    print("\ntimes are per call (single) or per sample (batch), minimum over the rounds, in CPU time of this "
+          "process; ratio = course_lib (default backend) / pinocchio, np/pin = backend numpy / pinocchio, ref/pin = "
+          "backend reference / pinocchio; median ratios: course_lib and numpy over pinocchio, from the medians; "
+          f"load average (1 min) {load_before:.2f} before, {os.getloadavg()[0]:.2f} after")
+    print(f"{len(rows) - failed}/{len(rows)} rows meet their targets")
     return 0
 
 

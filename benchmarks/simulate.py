@@ -17,7 +17,8 @@ the dynamics implementation and on the integrator.
 Timed in one process (median of ``--repeats`` runs, default 5):
 
 * ``simulate`` on ``course_lib.dynamics`` (the compiled fast path when numba is
-  installed) and on the numpy reference;
+  installed), on the pure-numpy backend (``"numpy"``, a core install's default) and on the
+  readable reference (``"reference"``);
 * the same integrator on Pinocchio's ABA (``dynamics=`` wrapper around
   ``pinocchio.aba``; model from ``tests/pinocchio_ref.py``): the ratio
   course_lib / Pinocchio is the figure of merit (target: < 2);
@@ -101,7 +102,7 @@ def main(argv=None):
     ap.add_argument("-N", type=int, default=10_000, help="starts in the batch run")
     ap.add_argument("--batch-dt", type=float, default=0.01, help="RK4 step of the batch run [s]")
     ap.add_argument("--no-batch", action="store_true")
-    ap.add_argument("--skip-numpy", action="store_true", help="skip the (slow) numpy-reference row")
+    ap.add_argument("--skip-numpy", action="store_true", help="skip the (slower) numpy and reference rows")
     ap.add_argument("--no-generated", action="store_true", help="skip deriving the generated modules")
     args = ap.parse_args(argv)
 
@@ -109,7 +110,7 @@ def main(argv=None):
     g0 = dyn.gravity_vector(robot, Q0)
     print(f"IRB 140, 10 s, zero torque from q0 = [0, pi, pi/2, 0, 0, 0]: |g(q0)|_inf = {np.max(np.abs(g0)):.2e} N m "
           f"(an equilibrium up to round-off), P(q0) = {dyn.potential_energy(robot, Q0):.3f} J")
-    print(f"dynamics: {'compiled (numba)' if dyn.fast_available() else 'numpy reference (numba not importable)'}")
+    print(f"dynamics: {'compiled (numba)' if dyn.fast_available() else 'pure numpy (numba not importable)'}")
     run = lambda **kw: simulate(robot, Q0, np.zeros(6), 10.0, **kw)  # noqa: E731
     run()                                                            # compile / warm caches
     rows = []
@@ -124,8 +125,9 @@ def main(argv=None):
         wall_pin, res_pin = _time(lambda: run(dynamics=pin_dyn), args.repeats)
         rows.append(("Pinocchio aba (same integrator)", wall_pin, res_pin))
     if not args.skip_numpy:
-        wall_np, res_np = _time(lambda: run(dynamics=course_lib.compile(robot, "numpy")), 1)
-        rows.append(("course_lib numpy reference (1 run)", wall_np, res_np))
+        for backend in ("numpy", "reference"):
+            wall_np, res_np = _time(lambda: run(dynamics=course_lib.compile(robot, backend)), 1)
+            rows.append((f"course_lib backend {backend} (1 run)", wall_np, res_np))
     mods = {} if args.no_generated else _generated_modules(robot)
     for label, mod in mods.items():
         wall_m, res_m = _time(lambda: run(dynamics=mod), args.repeats)

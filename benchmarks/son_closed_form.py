@@ -3,7 +3,7 @@
 Son (1993, section 3.4) reports that his C closed form evaluates in under 1.8 ms on a
 SUN workstation.  This prints the time per call of the same formulas translated to
 Python (course_lib.son_closed_form) and, measured in the same process, of the
-reference dynamics (recursive Newton-Euler, numpy; and the compiled path when
+library's dynamics (the readable reference, the pure-numpy backend, and the compiled path when
 available), with the ratios.  Needs COURSE_SEEDS_DIR (the folder of Son's text).
 
     python benchmarks/son_closed_form.py
@@ -74,7 +74,7 @@ def main() -> int:
     t_sonb = per_call(son_batch, n_min=1) / len(qb)
     rows = [("Son closed form, translated (math, one state)", t_son),
             ("Son closed form, translated (numpy, per state of 1000)", t_sonb)]
-    impls = ["numpy"] + (["numba"] if dynamics.fast_available() else [])
+    impls = ["reference", "numpy"] + (["numba"] if dynamics.fast_available() else [])
     for impl in impls:
         rows.append((f"course_lib.dynamics M + C qd + g, impl={impl} (one state)", per_call(ref(impl))))
         rows.append((f"course_lib.dynamics M + C qd + g, impl={impl} (per state of 1000)",

@@ -11,7 +11,7 @@ robot           load_robot, Robot, Link, RobotDataError: robots as data, strictl
 urdf            from_urdf (a URDF's serial chain as a DH robot with base and tool), to_urdf
 kinematics      dh_matrix, link_transforms, link_frames, forward_kinematics, geometric_jacobian,
                 rpy_angles, rpy_matrix (Son's Euler angles)
-model           compile(robot, backend="numpy"|"numba"|"generated"): the model object, whose methods
+model           compile(robot, backend="numba"|"numpy"|"reference"|"generated"): the model object, whose methods
                 inverse_dynamics, mass_matrix, coriolis_matrix, coriolis_vector, gravity_vector,
                 forward_dynamics, kinetic_energy, potential_energy, friction_torque take one state or a
                 batch (drive terms, armature and friction, added on the joint side: docs/friction.md)

@@ -153,8 +153,8 @@ class PDGravityCompensation(_StaticController):
         Override the stiffness flag; default: ``True`` when the fastest eigenvalue of
         :meth:`linearization` at ``q_ref`` exceeds :data:`STIFFNESS_THRESHOLD`.
     impl : str, optional
-        Backend of the model when ``robot`` is a robot (``"numba"``, ``"numpy"``, ``"generated"`` or
-        None = default).
+        Backend of the model when ``robot`` is a robot (``"numba"``, ``"numpy"``, ``"reference"``,
+        ``"generated"`` or None = default).
     """
 
     def __init__(self, robot, Kp, Kd, reference=None, *, gravity_compensation=True, dt=None, stiff=None,

@@ -18,14 +18,18 @@ what it costs an integrator).  They are zero for the theses' robots.  :func:`mas
 
 ``impl`` picks the backend (:data:`course_lib.model.BACKENDS`):
 
-* ``impl="numpy"``: the readable reference (:mod:`course_lib.reference`).  The recursive
+* ``impl="reference"``: the readable reference (:mod:`course_lib.reference`).  The recursive
   Newton-Euler algorithm (Luh, Walker and Paul 1980; Hoifodt 2011 eq 3.24-3.38 with the
   errata of his Appendix D) vectorised over the batch with numpy; ``M`` by unit
   accelerations (Hoifodt's Appendix B route), ``g`` at rest, ``C qd`` as the
   remainder, the Christoffel ``C`` from exact complex-step derivatives of ``M``.
+* ``impl="numpy"`` (the default when numba is not installed): pure numpy, fast
+  (:mod:`course_lib.dynamics_numpy`) -- the compiled kernels' recursions written out on Python
+  floats for one state and on one array per joint for a batch -- tested against the reference
+  and Pinocchio to round-off.
 * ``impl="numba"`` (the default when numba is installed): compiled kernels in
   :mod:`course_lib.dynamics_fast` -- the same recursion for ``tau`` and a
-  composite-rigid-body algorithm in the base frame for ``M`` -- tested against
+  composite-rigid-body algorithm in link frames for ``M`` -- tested against
   the reference to round-off.
 * ``impl="generated"``: the robot's symbolically derived module (:mod:`course_lib.codegen`).
 
@@ -71,7 +75,7 @@ def inverse_dynamics(robot, q, qd, qdd, gravity=None, *, impl=None):
         states broadcast against batches.
     gravity : array_like of 3, optional
         Base-frame gravity [m/s^2]; default ``robot.gravity``.
-    impl : {"numba", "numpy", "generated"}, optional
+    impl : {"numba", "numpy", "reference", "generated", "pinocchio"}, optional
         Backend (module docstring); default :func:`course_lib.model.default_backend`.
 
     Returns
@@ -105,7 +109,7 @@ def mass_matrix(robot, q, *, impl=None):
     -----
     Reference: column j is the torque for ``qdd = e_j`` at rest without
     gravity (Hoifodt 2011, Appendix B: ``m_ij`` by unit accelerations).
-    Compiled: composite rigid bodies in the base frame (Walker and Orin 1982).
+    Numpy and compiled: composite rigid bodies in link frames (Walker and Orin 1982).
     """
     return _model(robot, impl).mass_matrix(q)
 
@@ -191,7 +195,7 @@ def forward_dynamics(robot, q, qd, tau, gravity=None, *, impl=None):
         Joint angles [rad], rates [rad/s] and torques [N m].
     gravity : array_like of 3, optional
         Base-frame gravity [m/s^2]; default ``robot.gravity``.
-    impl : {"numba", "numpy", "generated"}, optional
+    impl : {"numba", "numpy", "reference", "generated", "pinocchio"}, optional
 
     Returns
     -------

@@ -3,7 +3,7 @@
 A model owns what its backend needs, prepared once (the packed parameter arrays, the compiled
 kernels' parameter table, a generated module), so a call only checks shapes and computes::
 
-    model = course_lib.compile(robot, backend="numba")     # or "numpy", "generated"
+    model = course_lib.compile(robot, backend="numba")     # or "numpy", "reference", "generated"
     tau = model.inverse_dynamics(q, qd, qdd)               # M(q) qdd + C(q, qd) qd + g(q)
 
 Every method takes one state (``q`` of shape ``(n,)``) or a batch (``(N, n)``); single states
@@ -14,9 +14,15 @@ m/s^2) is the robot's unless given.
 Backends (one class each, all tested against the reference through one parametrised suite,
 ``tests/test_model.py``):
 
-``"numpy"`` (:class:`NumpyModel`)
-    The readable reference (:mod:`course_lib.reference`): recursive Newton-Euler, ``M`` by unit
-    accelerations, the kinetic energy from link velocities.
+``"numpy"`` (:class:`NumpyModel`, the default when numba is not installed)
+    Pure numpy, fast (:mod:`course_lib.dynamics_numpy`): the recursions of the compiled kernels
+    (recursive Newton-Euler, a composite-rigid-body ``M``, the kinetic energy from link velocities)
+    written out on the robot's constants, Python floats for one state and one vectorised pass for a
+    batch; ``dM/dq`` by complex steps through its ``M``.
+``"reference"`` (:class:`ReferenceModel`)
+    The readable reference (:mod:`course_lib.reference`), the one every other backend is tested
+    against and the one to read for teaching: recursive Newton-Euler, ``M`` by unit accelerations,
+    the kinetic energy from link velocities, in numpy arrays of 3-vectors (tens of times slower).
 ``"numba"`` (:class:`NumbaModel`, the default when numba is installed)
     Compiled kernels (:mod:`course_lib.dynamics_fast`): the same recursion, a composite-rigid-body
     ``M`` and a Cholesky forward dynamics, one loop over the batch.
@@ -59,7 +65,7 @@ import operator
 
 import numpy as np
 
-from . import reference
+from . import dynamics_numpy, reference
 from .kinematics import as_batch, com_positions, packed
 
 try:  # the compiled path is optional (extra "fast")
@@ -81,8 +87,8 @@ else:
     if hasattr(os, "register_at_fork"):
         os.register_at_fork(before=lambda: _setup.join(timeout=60.0))
 
-__all__ = ["Model", "NumpyModel", "NumbaModel", "GeneratedModel", "BACKENDS", "backend_class", "compile", "model_for",
-           "as_robot",
+__all__ = ["Model", "NumpyModel", "ReferenceModel", "NumbaModel", "GeneratedModel", "BACKENDS", "backend_class",
+           "compile", "model_for", "as_robot",
            "default_backend", "SingularMassMatrixError", "SINGULAR_PIVOT_RTOL"]
 
 #: Relative pivot tolerance of the Cholesky factorisation: ``M`` counts as singular when a pivot
@@ -378,9 +384,33 @@ def cholesky_solve(M, b, rtol=SINGULAR_PIVOT_RTOL):
 
 
 class NumpyModel(Model):
-    """The readable reference backend (:mod:`course_lib.reference`)."""
+    """The fast pure-numpy backend (:mod:`course_lib.dynamics_numpy`) on the robot's constants, prepared once."""
 
     backend = "numpy"
+
+    def __init__(self, robot):
+        super().__init__(robot)
+        self.tables = dynamics_numpy.Tables(self.packed)
+        self._g0 = self.packed.gravity0(self.gravity)
+
+    def _inverse_dynamics(self, q, qd, qdd, g):
+        g0 = self._g0 if g is self.gravity else self.packed.gravity0(g)
+        return dynamics_numpy.inverse_dynamics(self.tables, q, qd, qdd, g0)
+
+    def _mass_matrix(self, q):
+        return dynamics_numpy.mass_matrix(self.tables, q)
+
+    def _mass_matrix_derivatives(self, q):   # complex steps through this backend's M (analytic in q)
+        return reference.complex_step_jacobian(self._mass_matrix, q, self.n)
+
+    def _kinetic_energy(self, q, qd):        # link by link (eq 6.30): cheaper than M, and independent of it
+        return dynamics_numpy.kinetic_energy(self.tables, q, qd)
+
+
+class ReferenceModel(Model):
+    """The readable reference backend (:mod:`course_lib.reference`)."""
+
+    backend = "reference"
 
     def _inverse_dynamics(self, q, qd, qdd, g):
         return reference.rnea(self.packed, q, qd, qdd, g)
@@ -548,7 +578,7 @@ class GeneratedModel(Model):
 
 #: Backend name -> model class, or ``"module:Class"`` of a backend whose module imports this one
 #: (loaded when first asked for).
-BACKENDS = {"numpy": NumpyModel, "numba": NumbaModel, "generated": GeneratedModel,
+BACKENDS = {"numpy": NumpyModel, "reference": ReferenceModel, "numba": NumbaModel, "generated": GeneratedModel,
             "pinocchio": "course_lib.pinocchio_model:PinocchioModel"}
 
 
@@ -566,7 +596,7 @@ def backend_class(backend: str) -> type:
 
 
 def default_backend() -> str:
-    """``"numba"`` when numba is importable, else ``"numpy"``."""
+    """``"numba"`` when numba is importable, else ``"numpy"`` (the fast pure-numpy path, not the reference)."""
     return "numba" if _fast is not None else "numpy"
 
 
@@ -577,7 +607,7 @@ def compile(robot, backend=None, **options) -> Model:
     ----------
     robot : Robot or Model
         A model is returned as it is when ``backend`` is None or its own.
-    backend : {"numpy", "numba", "generated", "pinocchio"}, optional
+    backend : {"numba", "numpy", "reference", "generated", "pinocchio"}, optional
         Default :func:`default_backend`.
     **options
         Passed to the backend's class (``module=``, ``method=`` of :class:`GeneratedModel`).

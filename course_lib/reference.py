@@ -1,7 +1,8 @@
 """The readable reference of the numeric dynamics: numpy, batched, on a robot's packed arrays.
 
-These are the algorithms behind ``backend="numpy"`` of :func:`course_lib.compile` and the yardstick
-every other backend is tested against.  Each function takes the packed arrays ``P`` of a robot
+These are the algorithms behind ``backend="reference"`` of :func:`course_lib.compile` and the yardstick
+every other backend is tested against (the fast pure-numpy path, ``backend="numpy"``, is
+:mod:`course_lib.dynamics_numpy`).  Each function takes the packed arrays ``P`` of a robot
 (:func:`course_lib.kinematics.packed`) and states with the batch axis first, ``(N, n)``; each works for
 complex ``q`` (the complex-step derivatives below rely on it).  Call the model object or
 :mod:`course_lib.dynamics` rather than these.

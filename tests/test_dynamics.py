@@ -9,7 +9,7 @@ from course_lib import dynamics as D
 from conftest import H_FD, RTOL_ALGEBRA, rel_err
 from pinocchio_ref import pin_mass_matrix, random_robot
 
-IMPLS = ["numpy"] + (["numba"] if D.fast_available() else [])
+IMPLS = ["reference", "numpy"] + (["numba"] if D.fast_available() else [])
 
 
 def random_states(rng, n, N, speed=2.0):
@@ -86,7 +86,7 @@ def test_forward_dynamics_inverts_inverse_dynamics(any_robot, rng, impl):
 @pytest.mark.parametrize("impl", IMPLS)
 def test_kinetic_energy_two_routes(any_robot, rng, impl):
     q, qd, _ = random_states(rng, any_robot.n, 30)
-    K_links = D.kinetic_energy(any_robot, q, qd, impl="numpy")          # sum over link velocities
+    K_links = D.kinetic_energy(any_robot, q, qd, impl="reference")          # sum over link velocities
     M = D.mass_matrix(any_robot, q, impl=impl)
     assert rel_err(0.5 * np.einsum("Si,Sij,Sj->S", qd, M, qd), K_links) < RTOL_ALGEBRA
     assert rel_err(D.kinetic_energy(any_robot, q, qd, impl=impl), K_links) < RTOL_ALGEBRA

@@ -1,4 +1,4 @@
-"""The model object: every backend against the numpy reference through one parametrised suite.
+"""The model object: every backend against the readable reference (backend "reference") through one parametrised suite.
 
 Robots: the three robot files and seeded random arms of both DH conventions with full physical
 inertias, random DH parameters and nonzero theta offsets (``pinocchio_ref.random_robot``).  The
@@ -22,7 +22,7 @@ from course_lib import dynamics as D
 from course_lib import dynamics_fast as F
 from course_lib import load_robot
 from course_lib.kinematics import packed
-from course_lib.model import (BACKENDS, GENERATED_FUNCTIONS, GeneratedModel, Model, NumpyModel,
+from course_lib.model import (BACKENDS, GENERATED_FUNCTIONS, GeneratedModel, Model, NumpyModel, ReferenceModel,
                               SingularMassMatrixError, compile, model_for)
 from pinocchio_ref import random_robot
 
@@ -53,7 +53,7 @@ except ImportError:
     HAVE_PIN = False
 else:
     HAVE_PIN = True
-OTHER_BACKENDS = [b for b in BACKENDS if b != "numpy"]
+OTHER_BACKENDS = [b for b in BACKENDS if b != "reference"]
 
 _robots: dict = {}
 
@@ -75,7 +75,7 @@ def _cases():
 
 @pytest.fixture(scope="module", params=list(_cases()))
 def pair(request):
-    """(model under test, numpy reference model) of one robot."""
+    """(model under test, reference model) of one robot."""
     backend, name = request.param
     robot = get_robot(name)
     try:
@@ -84,7 +84,7 @@ def pair(request):
         if backend != "generated":
             raise
         pytest.skip(str(exc))
-    return model, compile(robot, "numpy")
+    return model, compile(robot, "reference")
 
 
 def rel(a, b):
@@ -294,7 +294,7 @@ def test_singular_sample_leaves_the_other_rows_of_its_block_alone():
 def test_light_but_regular_wrist_is_not_singular():
     """The pivot tolerance leaves a physical light wrist alone: the IRB 140's smallest pivot."""
     robot = load_robot("irb140")
-    M = compile(robot, "numpy").mass_matrix(states(6, seed=3, N=200)[0])
+    M = compile(robot, "reference").mass_matrix(states(6, seed=3, N=200)[0])
     L = np.linalg.cholesky(M)
     ratio = np.min(np.diagonal(L, axis1=1, axis2=2) ** 2 / np.max(np.diagonal(M, axis1=1, axis2=2), axis=1)[:, None])
     assert ratio > 1e3 * course_lib.model.SINGULAR_PIVOT_RTOL
@@ -313,15 +313,27 @@ def test_compile_and_model_for():
     assert model_for(robot, "numpy") is model_for(robot, "numpy")        # kept with the robot
     assert model_for(m) is m
     assert "planar" in repr(m) and "numpy" in repr(m)
-    with pytest.raises(ValueError, match=r"backend must be one of \['generated', 'numba', 'numpy', 'pinocchio'\], "
+    assert type(compile(robot, "reference")) is ReferenceModel and compile(robot, "reference").backend == "reference"
+    with pytest.raises(ValueError, match=r"backend must be one of \['generated', 'numba', 'numpy', 'pinocchio', "
+                                         r"'reference'\], "
                                          r"got 'jax'"):
         compile(robot, "jax")
+
+
+def test_without_numba_the_default_is_the_fast_numpy_backend(monkeypatch):
+    """A core install (numba not importable) compiles to the pure-numpy backend, not to the reference."""
+    monkeypatch.setattr(course_lib.model, "_fast", None)
+    robot = load_robot("planar_2r")
+    assert course_lib.model.default_backend() == "numpy" and not D.fast_available()
+    assert type(compile(robot)) is NumpyModel
+    with pytest.raises(RuntimeError, match="backend 'numba' needs numba"):
+        compile(robot, "numba")
 
 
 def test_functional_api_is_the_model():
     robot = get_robot("random_std_3")
     q, qd, qdd, tau = states(3, seed=2)
-    for backend in ("numpy", "numba", "generated"):
+    for backend in ("numpy", "reference", "numba", "generated"):
         m = compile(robot, backend)
         assert np.array_equal(D.inverse_dynamics(robot, q, qd, qdd, impl=backend), m.inverse_dynamics(q, qd, qdd))
         assert np.array_equal(D.coriolis_matrix(robot, q, qd, impl=backend), m.coriolis_matrix(q, qd))
@@ -481,8 +493,8 @@ def test_simulate_and_controllers_take_a_model():
     model = compile(robot, "numpy")
     pd = PDGravityCompensation(model, [40.0, 30.0], [15.0, 10.0], [0.3, -0.4])
     assert pd.robot is robot and pd.model is model
-    assert np.array_equal(pd.output(0.0, q0, qd0), PDGravityCompensation(robot, [40.0, 30.0], [15.0, 10.0],
-                                                                         q_ref=[0.3, -0.4]).output(0.0, q0, qd0))
+    by_robot_pd = PDGravityCompensation(robot, [40.0, 30.0], [15.0, 10.0], q_ref=[0.3, -0.4], impl="numpy")
+    assert np.array_equal(pd.output(0.0, q0, qd0), by_robot_pd.output(0.0, q0, qd0))
     ct = ComputedTorque(gen, 25.0, 10.0, [0.3, -0.4])
     assert np.allclose(ct.output(0.0, q0, qd0), ComputedTorque(robot, 25.0, 10.0, [0.3, -0.4]).output(0.0, q0, qd0),
                        rtol=1e-12, atol=1e-12)
@@ -496,7 +508,7 @@ def test_compiled_mass_matrix_keeps_small_wrist_entries():
         robot = load_robot(name)
         q = states(6, seed=21, N=500)[0]
         M = compile(robot, "numba").mass_matrix(q)[:, 3:, 3:]
-        ref = compile(robot, "numpy").mass_matrix(q)[:, 3:, 3:]
+        ref = compile(robot, "reference").mass_matrix(q)[:, 3:, 3:]
         assert np.max(np.abs(M - ref)) / np.max(np.abs(ref)) < 1e-14, name
 
 
@@ -559,9 +571,9 @@ def test_fast_sines_and_cosines_near_multiples_of_half_pi():
 
 def test_angles_beyond_the_fast_sine_in_a_batch():
     """A batch whose angles include ones the fast path does not take (huge, infinite, NaN) agrees with
-    the numpy reference row by row: every sample gets the C library's sine where it must."""
+    the reference row by row: every sample gets the C library's sine where it must."""
     robot = load_robot("puma600")
-    fast, ref = compile(robot, "numba"), compile(robot, "numpy")
+    fast, ref = compile(robot, "numba"), compile(robot, "reference")
     q = states(6, seed=32, N=100)[0]
     q[5, 1] = 1e22
     q[64, 2] = -2.0e5
@@ -573,3 +585,80 @@ def test_angles_beyond_the_fast_sine_in_a_batch():
     # every entry that depends on q[3] is NaN (M[3:, 3:], of links 4..6 in frame 4, does not)
     assert np.isnan(M[30, :3]).all() and np.isnan(M[30, :, :3]).all() and not np.isnan(M[30, 3:, 3:]).any()
     assert not np.isnan(np.delete(M, 30, axis=0)).any()
+
+
+# ----------------------------------------------------------------------------------------------
+# the fast numpy backend: two algorithms against the reference and Pinocchio, to round-off
+# ----------------------------------------------------------------------------------------------
+
+NUMPY_CROSS = {
+    **{name: (lambda name=name: load_robot(name)) for name in ("planar_2r", "planar_rp", "puma600", "irb140",
+                                                              "stanford")},
+    "so101": lambda: load_robot("so101", tip="gripper_frame_link"),
+    "puma600_payload": lambda: load_robot("puma600").with_payload(2.5, point=(0.03, -0.02, 0.05)),
+    "random_std_6": ROBOTS["random_std_6"],
+    "random_mod_7": ROBOTS["random_mod_7"],
+    "random_std_rprp_base": ROBOTS["random_std_rprp_base"],
+    "random_mod_prrpr_base": ROBOTS["random_mod_prrpr_base"],
+    "random_std_rrpr_drive": ROBOTS["random_std_rrpr_drive"],
+    "random_mod_6_drive_payload": lambda: random_robot(seed=19, n=6, convention="modified", prismatic=[2],
+                                                       base=True, drive=True).with_payload(1.5),
+}
+
+
+def _rows_close(got, want, rtol, what):
+    """Each state's result within ``rtol`` of the other's, relative to that state's norm."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape, (what, got.shape, want.shape)
+    for k in range(got.shape[0]):
+        err = np.linalg.norm(got[k] - want[k]) / np.linalg.norm(want[k])
+        assert err < rtol, (what, k, err)
+
+
+@pytest.mark.parametrize("name", list(NUMPY_CROSS))
+def test_numpy_backend_agrees_with_reference_and_pinocchio_to_round_off(name):
+    """backend "numpy" (composite rigid bodies, written-out recursions on floats or on one array per joint)
+    against the readable reference (unit accelerations, numpy 3-vectors) and Pinocchio (rnea, crba, aba):
+    every state of a batch and the same states one by one, relative to each state's norm, 1e-12; forward
+    dynamics within 1e-12 times the condition number of ``M + A`` (a solve amplifies the round-off of M)."""
+    robot = NUMPY_CROSS[name]()
+    fast, ref = compile(robot, "numpy"), compile(robot, "reference")
+    q, qd, qdd, tau = states(robot.n, seed=61, N=12)
+    funcs = [("inverse_dynamics", (q, qd, qdd)), ("mass_matrix", (q,)), ("gravity_vector", (q,)),
+             ("coriolis_vector", (q, qd)), ("coriolis_matrix", (q[:3], qd[:3])), ("kinetic_energy", (q, qd)),
+             ("friction_torque", (qd,))]
+    for func, args in funcs:
+        batch = getattr(fast, func)(*args)
+        want = getattr(ref, func)(*args)
+        if np.ndim(want) == 1 and func == "kinetic_energy":
+            batch, want = batch[:, None], want[:, None]
+        if func == "friction_torque" and not fast._friction:
+            assert not np.any(batch)
+            continue
+        _rows_close(batch, want, 1e-12, func)
+        single = np.array([getattr(fast, func)(*(a[k] for a in args)) for k in range(len(args[0]))])
+        _rows_close(single.reshape(batch.shape), batch, 1e-14, func + " (one state)")
+    M = ref.mass_matrix(q)
+    cond = np.linalg.cond(M)
+    fd, fd_ref = fast.forward_dynamics(q, qd, tau), ref.forward_dynamics(q, qd, tau)
+    for k in range(q.shape[0]):
+        assert np.linalg.norm(fd[k] - fd_ref[k]) / np.linalg.norm(fd_ref[k]) < 1e-12 * cond[k], k
+    if not HAVE_PIN:
+        pytest.skip("pinocchio (package pin, extra dev) is not installed: checked against the reference only")
+    import pinocchio as pin
+    from pinocchio_ref import pin_mass_matrix, to_pinocchio
+
+    model = to_pinocchio(robot)
+    data = model.createData()
+    taus = fast.inverse_dynamics(q, qd, qdd)
+    f = fast.friction_torque(qd)
+    pin_tau = np.array([pin.rnea(model, data, *(a[k] for a in (q, qd, qdd))) for k in range(12)])
+    _rows_close(taus - f, pin_tau, 1e-12, "inverse_dynamics vs pin.rnea")
+    _rows_close(fast.mass_matrix(q), np.array([pin_mass_matrix(model, data, qk) for qk in q]), 1e-12,
+                "mass_matrix vs pin.crba")
+    _rows_close(fast.gravity_vector(q), np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q]),
+                1e-12, "gravity_vector vs Pinocchio")
+    pin_fd = np.array([pin.aba(model, data, q[k], qd[k], taus[k] - f[k]) for k in range(12)])
+    fd = fast.forward_dynamics(q, qd, taus)
+    for k in range(12):
+        assert np.linalg.norm(fd[k] - pin_fd[k]) / np.linalg.norm(pin_fd[k]) < 1e-12 * cond[k], k

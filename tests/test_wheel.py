@@ -43,9 +43,12 @@ _USE = textwrap.dedent("""
     from course_lib.model import default_backend
     robot = load_robot("puma600")
     q = np.full(6, 0.3)
-    ref = compile(robot, "numpy").inverse_dynamics(q, q, q)
+    ref = compile(robot, "reference").inverse_dynamics(q, q, q)
     gen = compile(robot, "generated")                      # the precomputed module of the package data
     assert np.allclose(gen.inverse_dynamics(q, q, q), ref, rtol=1e-10, atol=1e-10)
+    fast = compile(robot)                                  # the default: numba, or the numpy backend without it
+    assert np.allclose(fast.inverse_dynamics(q, q, q), ref, rtol=1e-12, atol=0)
+    assert fast.backend == default_backend()
     assert len(course_lib.robot_files()) >= 3
     assert load_robot("so101", tip="gripper_frame_link").n == 5          # the shipped URDF, by name
     from course_lib.adaptive import read_seed_table
