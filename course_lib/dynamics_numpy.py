@@ -118,7 +118,10 @@ def _frames(T, q):
         if slide:
             c, s, t2 = 1.0, 0.0, t[2] + qi
         else:
-            c, s, t2 = cos(qi), sin(qi), t[2]
+            try:
+                c, s, t2 = cos(qi), sin(qi), t[2]
+            except ValueError:                   # math's cosine of an infinite angle: NaN, as numpy's
+                c, s, t2 = math.nan, math.nan, t[2]
         a00, a01 = r[0] * c + r[1] * s, r[1] * c - r[0] * s     # R_pre Rz(q): columns 0 and 1 turn
         a10, a11 = r[3] * c + r[4] * s, r[4] * c - r[3] * s
         a20, a21 = r[6] * c + r[7] * s, r[7] * c - r[6] * s

@@ -662,3 +662,23 @@ def test_numpy_backend_agrees_with_reference_and_pinocchio_to_round_off(name):
     fd = fast.forward_dynamics(q, qd, taus)
     for k in range(12):
         assert np.linalg.norm(fd[k] - pin_fd[k]) / np.linalg.norm(pin_fd[k]) < 1e-12 * cond[k], k
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf, np.nan])
+def test_numpy_backend_one_state_with_a_non_finite_angle(bad):
+    """One state with an infinite or NaN angle of joint 3 (math's cosine raises where numpy's gives NaN): NaN
+    torques as the reference gives; NaN in the entries of M that depend on q3 (the composite-rigid-body M of
+    links 3..6 in frame 3 does not, unlike the reference's unit accelerations, which spread it everywhere), as
+    in a batch; and forward dynamics names the state as singular."""
+    robot = load_robot("puma600")
+    fast, ref = compile(robot, "numpy"), compile(robot, "reference")
+    q = np.full(6, 0.3)
+    q[2] = bad
+    with np.errstate(invalid="ignore"):
+        tau = fast.inverse_dynamics(q, q * 0 + 0.1, q * 0 + 0.2)
+        assert np.array_equal(np.isnan(tau), np.isnan(ref.inverse_dynamics(q, q * 0 + 0.1, q * 0 + 0.2)))
+        M = fast.mass_matrix(q)
+        assert np.isnan(M[:2]).all() and np.isnan(M[:, :2]).all() and np.isfinite(M[2:, 2:]).all()
+        assert np.array_equal(np.isnan(M), np.isnan(fast.mass_matrix(np.stack([q, q]))[0]))
+        with pytest.raises(SingularMassMatrixError, match=r"singular at q = \[0.3, 0.3, "):
+            fast.forward_dynamics(q, np.zeros(6), np.ones(6))
