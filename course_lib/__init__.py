@@ -16,7 +16,8 @@ model           compile(robot, backend="numba"|"numpy"|"reference"|"generated"):
                 forward_dynamics, kinetic_energy, potential_energy, friction_torque take one state or a
                 batch (drive terms, armature and friction, added on the joint side: docs/friction.md)
 dynamics        the same functions with the robot first (the notebooks' functional API);
-                reference: the readable numpy algorithms every backend is tested against
+                reference: the readable numpy algorithms every backend is tested against (backend
+                "reference"); dynamics_numpy: the fast pure-numpy path (backend "numpy")
 lagrange, newton_euler, grouping, codegen
                 symbolic Lagrange-Euler (Son ch. 3) and Newton-Euler (Hoifodt ch. 3) derivations,
                 grouped inertial parameters, generated closed forms (``python -m course_lib derive``)

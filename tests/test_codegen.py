@@ -60,14 +60,15 @@ def test_generated_module_equals_library(name, method, tmp_path_factory):
     checks = [("inverse_dynamics", (q, qd, qdd)), ("mass_matrix", (q,)), ("gravity_vector", (q,)),
               ("coriolis_vector", (q, qd)), ("forward_dynamics", (q, qd, qdd))]
     for fname, args in checks:
-        ref = getattr(dynamics, fname)(robot, *args, impl="numpy")
+        ref = getattr(dynamics, fname)(robot, *args, impl="reference")
         got = getattr(mod, fname)(*args)
         assert got.shape == ref.shape, fname
         assert _rel(got, ref) < RTOL, fname
         one = getattr(mod, fname)(*[a[0] for a in args])
         assert one.shape == ref[0].shape and _rel(one, ref[0]) < RTOL, fname
     # a single state broadcasts against a batch
-    assert _rel(mod.inverse_dynamics(q[0], qd, qdd), dynamics.inverse_dynamics(robot, q[0], qd, qdd, impl="numpy")) < RTOL
+    assert _rel(mod.inverse_dynamics(q[0], qd, qdd),
+                dynamics.inverse_dynamics(robot, q[0], qd, qdd, impl="reference")) < RTOL
     with pytest.raises(ValueError, match="q must have shape"):
         mod.mass_matrix(np.zeros(n + 1))
     assert mod.N_JOINTS == n and mod.METHOD == method
@@ -188,8 +189,8 @@ def test_derived_module_equals_library(name, method):
     mod = _import(path, f"derived_{path.stem}")
     robot = load_robot(name)
     q, qd, qdd = np.random.default_rng(8).uniform(-np.pi, np.pi, (3, 10, robot.n))
-    assert _rel(mod.inverse_dynamics(q, qd, qdd), dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")) < RTOL
-    assert _rel(mod.mass_matrix(q), dynamics.mass_matrix(robot, q, impl="numpy")) < RTOL
+    assert _rel(mod.inverse_dynamics(q, qd, qdd), dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")) < RTOL
+    assert _rel(mod.mass_matrix(q), dynamics.mass_matrix(robot, q, impl="reference")) < RTOL
     entry = _summary()[f"{name}/{method}"]
     assert mod.OPERATION_COUNTS["inverse_dynamics"] == entry["operations"]["inverse_dynamics"]["total"]
     assert hashlib.sha256(path.read_bytes()).hexdigest() == entry["sha256"]

@@ -117,7 +117,7 @@ def test_grouped_torques_numeric_random_arms(seed, convention, prismatic):
     prog = Program()
     u = recursion_origin(sr, sr.qd, sr.qdd, sr.gravity, let=prog.let, parameters=grouped_parameters(sr))
     q, qd, qdd = np.random.default_rng(seed).uniform(-1, 1, (3, robot.n))
-    ref = dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")
+    ref = dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")
     got = prog.evaluate(u, sr.state_values(q, qd, qdd))[:, 0]
     assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))
 
@@ -169,13 +169,13 @@ def _awkward_arm(convention):
 @pytest.mark.parametrize("convention", ["standard", "modified"])
 def test_generated_module_of_an_awkward_arm_equals_the_reference(convention):
     """The generated module (grouped parameters, U matrices, the symmetric-last-link shortcut where it holds)
-    of :func:`_awkward_arm` against the numpy reference, every function, a batch and one state; the recursion
+    of :func:`_awkward_arm` against the reference, every function, a batch and one state; the recursion
     with the plain parameters (whose standard-DH last link has its centre of mass and inertia on an axis
     parallel to the joint's, so only its frame origin off the joint axis keeps the shortcut out) as well."""
     robot = _awkward_arm(convention)
     sr = _numeric(robot, 61)                 # the recursion with plain and with grouped parameters agree
     assert _symmetric_origin(grouped_parameters(sr)[-1], geometry(sr)[-1]) == (convention == "modified")
-    gen, ref = compile(robot, "generated"), compile(robot, "numpy")
+    gen, ref = compile(robot, "generated"), compile(robot, "reference")
     rng = np.random.default_rng(61)
     q, qd, qdd, tau = rng.uniform(-np.pi, np.pi, (4, 7, 4))
     for name, args in [("inverse_dynamics", (q, qd, qdd)), ("mass_matrix", (q,)), ("gravity_vector", (q,)),

@@ -328,7 +328,7 @@ EVERYTHING_ROBOTS = [dict(convention="standard", prismatic=(1, 4), base=True, to
 
 @pytest.mark.parametrize("kw", EVERYTHING_ROBOTS, ids=_ids)
 def test_regressor_with_prismatic_joints_and_base_is_inverse_dynamics(kw, rng):
-    """Y phi == inverse dynamics (the numpy reference, checked against Pinocchio) for random arms with
+    """Y phi == inverse dynamics (the reference, checked against Pinocchio) for random arms with
     prismatic joints and a base; the base parameters reproduce the torques too."""
     r = random_robot(41, **kw)
     q, qd, qdd = rng.uniform(-2, 2, (3, 30, r.n))

@@ -145,7 +145,7 @@ def test_constant_acceleration_error_of_the_first_order_methods(method, sign):
 @pytest.mark.parametrize("name", ["planar_2r", "irb140"])
 def test_canonical_force_against_mass_matrix_derivatives(name):
     """The midpoint rule's force dK/dq - g(q): one state and a batch agree bit for bit with each other and
-    with 1/2 v' (dM/dq_k) v - g_k from the complex-step dM/dq of the numpy reference; at rest it is -g."""
+    with 1/2 v' (dM/dq_k) v - g_k from the complex-step dM/dq of the reference; at rest it is -g."""
     from course_lib.plant import Plant
     robot = load_robot(name)
     plant = Plant(robot)
@@ -155,7 +155,7 @@ def test_canonical_force_against_mass_matrix_derivatives(name):
     for q, v, row in zip(Q, V, batch):
         one = plant.canonical_force(q, v)
         assert np.array_equal(one, row)
-        dM = dyn.mass_matrix_derivatives(robot, q, impl="numpy")
-        want = 0.5 * np.einsum("i,kij,j->k", v, dM, v) - dyn.gravity_vector(robot, q, impl="numpy")
+        dM = dyn.mass_matrix_derivatives(robot, q, impl="reference")
+        want = 0.5 * np.einsum("i,kij,j->k", v, dM, v) - dyn.gravity_vector(robot, q, impl="reference")
         assert np.max(np.abs(one - want)) < 1e-9 * np.max(np.abs(want))
     assert np.array_equal(plant.canonical_force(Q[0], np.zeros(robot.n)), -dyn.gravity_vector(robot, Q[0]))

@@ -106,10 +106,10 @@ def test_equals_newton_euler_and_numeric_library(name):
     for _ in range(2):
         q, qd, qdd = rng.uniform(-np.pi, np.pi, (3, robot.n))
         st = sr.state_values(q, qd, qdd)
-        ref = {"tau": dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy"),
-               "M": dynamics.mass_matrix(robot, q, impl="numpy"),
-               "g": dynamics.gravity_vector(robot, q, impl="numpy"),
-               "h": dynamics.coriolis_vector(robot, q, qd, impl="numpy")}
+        ref = {"tau": dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference"),
+               "M": dynamics.mass_matrix(robot, q, impl="reference"),
+               "g": dynamics.gravity_vector(robot, q, impl="reference"),
+               "h": dynamics.coriolis_vector(robot, q, qd, impl="reference")}
         for key, a, b in (("tau", le.tau, ne.tau), ("M", le.M, ne.M), ("g", le.G, ne.g),
                           ("h", le.Cqd, ne.Cqd_direct)):
             va = prog.evaluate(a, st).reshape(ref[key].shape)
@@ -139,7 +139,7 @@ def test_coriolis_coefficient_properties():
                     assert abs(c[i, k, m] + c[m, k, i]) < 1e-12 * scale
     # C qd from these coefficients is the library's C(q, qd) qd
     qd = np.random.default_rng(6).uniform(-2, 2, n)
-    assert _rel(np.einsum("ikm,k,m->i", c, qd, qd), dynamics.coriolis_vector(robot, q, qd, impl="numpy")) < RTOL
+    assert _rel(np.einsum("ikm,k,m->i", c, qd, qd), dynamics.coriolis_vector(robot, q, qd, impl="reference")) < RTOL
 
 
 def test_program_helpers_agree_with_full_expressions():
@@ -154,7 +154,7 @@ def test_program_helpers_agree_with_full_expressions():
     q, qd, qdd = np.array([0.2, -0.7]), np.array([1.1, 0.4]), np.array([-0.3, 0.9])
     a = evaluate(full, sr, q, qd, qdd)[:, 0]
     b = prog.evaluate(le.tau, sr.state_values(q, qd, qdd))[:, 0]
-    assert _rel(a, b) < RTOL and _rel(a, dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")) < RTOL
+    assert _rel(a, b) < RTOL and _rel(a, dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")) < RTOL
     with pytest.raises(ValueError, match="no value"):
         evaluate(full, sr, q)
 

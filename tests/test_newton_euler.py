@@ -138,10 +138,10 @@ def test_equals_numeric_library(name, gravity_as):
         g = prog.evaluate(model.g, state)[:, 0]
         h = prog.evaluate(model.Cqd_direct, state)[:, 0]
         assert _rel(prog.evaluate(model.Cqd, state)[:, 0], h) < RTOL
-        assert _rel(tau, dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")) < RTOL
-        assert _rel(M, dynamics.mass_matrix(robot, q, impl="numpy")) < RTOL
-        assert _rel(g, dynamics.gravity_vector(robot, q, impl="numpy")) < RTOL
-        assert _rel(h, dynamics.coriolis_vector(robot, q, qd, impl="numpy")) < RTOL
+        assert _rel(tau, dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")) < RTOL
+        assert _rel(M, dynamics.mass_matrix(robot, q, impl="reference")) < RTOL
+        assert _rel(g, dynamics.gravity_vector(robot, q, impl="reference")) < RTOL
+        assert _rel(h, dynamics.coriolis_vector(robot, q, qd, impl="reference")) < RTOL
 
 
 def test_bad_gravity_form():
@@ -169,7 +169,7 @@ def test_origin_grouping_numeric_modified_arm():
     u = recursion_origin(sr, sr.qd, sr.qdd, sr.gravity, let=prog.let)
     q, qd, qdd = np.random.default_rng(4).uniform(-np.pi, np.pi, (3, 3))
     got = prog.evaluate(u, sr.state_values(q, qd, qdd))[:, 0]
-    assert _rel(got, dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")) < RTOL
+    assert _rel(got, dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")) < RTOL
 
 
 @pytest.mark.parametrize("name", ["puma600", "irb140"])
@@ -189,7 +189,7 @@ def test_symmetric_last_link_shortcut(name):
     assert sr.c[-1] not in used and sr.s[-1] not in used
     q, qd, qdd = np.random.default_rng(9).uniform(-np.pi, np.pi, (3, robot.n))
     st = sr.state_values(q, qd, qdd)
-    ref = dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")
+    ref = dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")
     assert _rel(prog.evaluate(fast, st)[:, 0], ref) < RTOL
     assert _rel(prog.evaluate(plain, st)[:, 0], ref) < RTOL
 

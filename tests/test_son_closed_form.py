@@ -84,8 +84,8 @@ def v_error(V, Vref):
 
 
 def reference(robot, q, qd):
-    return (dynamics.mass_matrix(robot, q, impl="numpy"), dynamics.coriolis_vector(robot, q, qd, impl="numpy"),
-            dynamics.gravity_vector(robot, q, impl="numpy"))
+    return (dynamics.mass_matrix(robot, q, impl="reference"), dynamics.coriolis_vector(robot, q, qd, impl="reference"),
+            dynamics.gravity_vector(robot, q, impl="reference"))
 
 
 def assert_matches(cf, robot, q, qd):
@@ -205,7 +205,7 @@ def test_forward_dynamics(corrected):
     q, qd = states(7, 5)
     tau = np.random.default_rng(8).normal(0, 5, (5, 6))
     np.testing.assert_allclose(corrected.forward_dynamics(q, qd, tau),
-                               dynamics.forward_dynamics(load_robot("puma600"), q, qd, tau, impl="numpy"),
+                               dynamics.forward_dynamics(load_robot("puma600"), q, qd, tau, impl="reference"),
                                rtol=1e-7, atol=1e-9)
 
 
@@ -232,7 +232,7 @@ def test_properties_of_section_3_3_1(seeds_dir, text):
     q, _ = states(12, 20)
     D = cf.D(q)
     assert np.array_equal(D, np.swapaxes(D, -1, -2))                       # D_ik = D_ki
-    Dref = dynamics.mass_matrix(robot, q, impl="numpy")
+    Dref = dynamics.mass_matrix(robot, q, impl="reference")
     assert np.abs(Dref - np.swapaxes(Dref, -1, -2)).max() <= 1e-14 * np.abs(Dref).max()
     c = c_tensor(cf, q)
     dM = np.transpose(dynamics.mass_matrix_derivatives(robot, q), (0, 2, 3, 1))   # dD_ij/dq_k as [N, i, j, k]

@@ -244,7 +244,7 @@ def test_symbolic_routes_equal_numeric_reference(convention, prismatic):
     robot = random_robot(11, n=3, convention=convention, prismatic=prismatic, base=True, tool=True)
     sr = from_robot(robot)
     q, qd, qdd = np.random.default_rng(12).uniform(-1.0, 1.0, (3, robot.n))
-    ref = dynamics.inverse_dynamics(robot, q, qd, qdd, impl="numpy")
+    ref = dynamics.inverse_dynamics(robot, q, qd, qdd, impl="reference")
     st = sr.state_values(q, qd, qdd)
     for gravity_as in ("link", "base"):
         prog = Program()
@@ -253,7 +253,7 @@ def test_symbolic_routes_equal_numeric_reference(convention, prismatic):
     prog = Program()
     le = lagrange.derive(sr, let=prog.let)
     assert _rel(prog.evaluate(le.tau, st)[:, 0], ref) < RTOL
-    assert _rel(prog.evaluate(le.M, st), dynamics.mass_matrix(robot, q, impl="numpy")) < RTOL
+    assert _rel(prog.evaluate(le.M, st), dynamics.mass_matrix(robot, q, impl="reference")) < RTOL
 
 
 GENERATED = [("standard", (1,), "newton-euler"), ("standard", (1,), "lagrange"), ("modified", (0, 2), "newton-euler")]
@@ -270,7 +270,7 @@ def test_generated_module_with_prismatic_joints_and_base(convention, prismatic, 
     for i in prismatic:                                  # a length enters as itself, never in a sine
         assert f"q{i + 1} = q[{i}]" in gen.source
         assert f"sin(q[{i}])" not in gen.source and f"cos(q[{i}])" not in gen.source
-    ref = compile(robot, "numpy")
+    ref = compile(robot, "reference")
     q, qd, qdd = np.random.default_rng(22).uniform(-1.0, 1.0, (3, 10, robot.n))
     for fname, args in [("inverse_dynamics", (q, qd, qdd)), ("mass_matrix", (q,)), ("gravity_vector", (q,)),
                         ("coriolis_vector", (q, qd)), ("coriolis_matrix", (q, qd)), ("forward_dynamics", (q, qd, qdd)),
@@ -299,8 +299,8 @@ def test_generated_module_of_a_robot_with_drive_terms_is_rigid_body(tmp_path, ca
     assert mod.ROBOT_DIGEST == robot.digest
     q, qd, qdd = np.random.default_rng(33).uniform(-1.0, 1.0, (3, 5, 2))
     rigid = _rigid(robot)
-    assert _rel(mod.inverse_dynamics(q, qd, qdd), dynamics.inverse_dynamics(rigid, q, qd, qdd, impl="numpy")) < RTOL
-    assert _rel(mod.mass_matrix(q), dynamics.mass_matrix(rigid, q, impl="numpy")) < RTOL
+    assert _rel(mod.inverse_dynamics(q, qd, qdd), dynamics.inverse_dynamics(rigid, q, qd, qdd, impl="reference")) < RTOL
+    assert _rel(mod.mass_matrix(q), dynamics.mass_matrix(rigid, q, impl="reference")) < RTOL
     # the command line derives it and says who adds the drive terms
     path = tmp_path / "rp.toml"
     path.write_text('name = "RP with friction"\nsource = "test"\nconvention = "standard"\ngravity = [0, -9.81, 0]\n'
@@ -315,8 +315,8 @@ def test_generated_module_of_a_robot_with_drive_terms_is_rigid_body(tmp_path, ca
     assert "drive terms" in text and "added by the model" in text
     cli = codegen.load_module(out.read_text())
     rp = _rigid(load_robot(path))
-    assert _rel(cli.inverse_dynamics(q, qd, qdd), dynamics.inverse_dynamics(rp, q, qd, qdd, impl="numpy")) < RTOL
-    assert np.min(np.abs(dynamics.gravity_vector(rp, q, impl="numpy"))) > 0.1       # gravity acts on both joints
+    assert _rel(cli.inverse_dynamics(q, qd, qdd), dynamics.inverse_dynamics(rp, q, qd, qdd, impl="reference")) < RTOL
+    assert np.min(np.abs(dynamics.gravity_vector(rp, q, impl="reference"))) > 0.1       # gravity acts on both joints
 
 
 # --- the shipped robots with prismatic joints ---------------------------------------------------
@@ -346,7 +346,7 @@ def test_stanford_arm_generated_model_with_armature():
     robot = load_robot("stanford")
     assert robot.prismatic == (False, False, True, False, False, False) and robot.has_drive
     model = compile(robot, "generated")
-    ref = compile(robot, "numpy")
+    ref = compile(robot, "reference")
     q, qd, qdd = np.random.default_rng(42).uniform(-1.0, 1.0, (3, 10, 6))
     q[:, 2] = np.random.default_rng(43).uniform(0.3048, 1.27, 10)             # q3 [m] within its limits
     armature = np.array([ln.armature for ln in robot.links])
