@@ -15,13 +15,13 @@ dynamics (``pin.aba``) it prints the time per call of
   a Python loop over the N samples (what a Pinocchio user writes).
 
 Every column is measured in this process, interleaved: each of ``--repeats``
-rounds times a loop of course_lib calls (the default backend: numba), then the same loop of
-Pinocchio calls, then of the pure-numpy backend (``backend="numpy"``, what a core install
+rounds times a loop of course_lib calls (the default backend, numba where it is installed), then the
+same loop of Pinocchio calls, then of the pure-numpy backend (``backend="numpy"``, what a core install
 without numba gets), then (less often) the readable reference (``backend="reference"``).  A loop is
-timed in CPU time of this process (``time.process_time``: on a shared 2-core machine a loop is often descheduled, and wall time then
-measures the scheduler).  The table gives the minimum over the rounds of each side (the round least
-disturbed, as the ``timeit`` documentation recommends) and, for comparison, the ratio of the
-medians, with the load average before and after.  The
+timed in CPU time of this process (``time.process_time``: on a shared 2-core machine a loop is often
+descheduled, and wall time then measures the scheduler).  The table gives the minimum over the
+rounds of each column (the round least disturbed, as the ``timeit`` documentation recommends) and, for
+comparison, the ratios of the medians, with the load average before and after.  The
 targets (the ratio course_lib / Pinocchio) are <= 2 for a single call and
 <= 0.3 per sample batched, and for the numpy backend 0.2 ms per single call of inverse
 dynamics and of the mass matrix (issue 23; printed with its ratio to Pinocchio, which is the
