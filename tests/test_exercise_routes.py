@@ -139,6 +139,11 @@ def _mass_kernel():
     return out
 
 
+def _mass_numpy_path():
+    from course_lib import dynamics_numpy, kinematics
+    return _attr(dynamics_numpy, "mass_", "matrix")(dynamics_numpy.Tables(kinematics.packed(PUMA)), Q6)
+
+
 def _mass_closed_loop():
     from course_lib import controllers
     A = _attr(controllers, "pd_equilibrium_", "jacobian")(PUMA, np.eye(6), np.eye(6), Q6)
@@ -488,6 +493,7 @@ CASES = [
                            (_mass_reference, "reference.mass_matrix(P, q)"),
                            (_mass_plant, "Plant(robot).mass_matrix(q)"),
                            (_mass_kernel, "dynamics_fast.crba_single(prm, q, out)"),
+                           (_mass_numpy_path, "dynamics_numpy.mass_matrix(tables, q)"),
                            (_mass_closed_loop, "controllers.pd_equilibrium_jacobian(robot, E, E, q)"),
                            (_mass_by_polarisation(lambda v: course_lib.compile(PUMA).kinetic_energy(Q6, v)),
                             "course_lib.compile(robot).kinetic_energy(q, v)"))],
