@@ -303,7 +303,7 @@ def test_animation_frames_follow_the_result():
     anim = _decode(_node(viewer, "/").animation)   # the exported page's own player
     assert anim["type"] == "set_animation" and anim["options"]["play"] is True
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
-    assert set(clips) == {f"/meshcat/robot/frame{k}" for k in range(1, robot.n + 1)}
+    assert set(clips) == {f"/meshcat/robot/frame{k}" for k in range(1, robot.n + 1)} | set(CAMERA_CLIPS)
     clip = clips["/meshcat/robot/frame6"]
     assert clip["fps"] == pytest.approx(30.0)
     pos = {tr["name"]: tr for tr in clip["tracks"]}[".position"]["keys"]
@@ -324,6 +324,70 @@ def test_animation_frames_follow_the_result():
     np.testing.assert_allclose(viewer.frames_T[6, :3, 3], pos[30]["value"], atol=1e-12)
     controls.speed.value = 4.0
     assert controls.play.interval / controls.play.step == pytest.approx(1000 / 30 / 4, rel=0.05)  # ms per frame
+
+
+#: The clips of an exported animation that move its camera (Viewer.set_camera's three nodes).
+CAMERA_CLIPS = ("/meshcat/robot", "/Grid", "/Cameras/default/rotated/<object>")
+
+
+def _held(keys, frame):
+    """A track's value at ``frame``: its last key at or before it (the camera's moves are held between keys)."""
+    return [k["value"] for k in keys if k["time"] <= frame][-1]
+
+
+def test_the_camera_follows_the_arm_moved_by_sliders():
+    """Sliders take the arm to the ends of its joint ranges: after every move it is wholly in view, and spans at
+    least half of the view's height or width unless the camera was just framed on that very pose (an arm
+    pointing at the camera may look shorter even then); the camera stays put while a small move keeps it so."""
+    from course_lib.viz.geometry import camera_view, view_fill
+    from course_lib.widgets import JointSliders
+
+    for name in ("puma600", "irb140", "so101"):
+        robot = load_robot(name)
+        viewer = viz.Viewer(robot, live=False)
+        panel = JointSliders(robot, viewer=viewer, scene=False)
+        rng = np.random.default_rng(26)
+        extremes = [[s.min if rng.random() < 0.5 else s.max for s in panel.sliders] for _ in range(6)]
+        moved = 0
+        for pose in extremes:
+            before = viewer.camera
+            for slider, value in zip(panel.sliders, pose):       # one joint at a time, as a student drags
+                slider.value = float(value)
+                height, width, inside = view_fill(robot, viewer.frames_T, viewer.camera, viewer._items)
+                assert inside, (name, viewer.q.tolist(), height, width)
+                if max(height, width) < 0.5:
+                    best = camera_view(robot, viewer.frames_T, items=viewer._items)
+                    np.testing.assert_allclose(np.r_[viewer.camera], np.r_[best], atol=1e-12,
+                                               err_msg=f"{name}: the arm is small in an old view")
+            moved += viewer.camera is not before
+        assert moved, f"{name}: the camera never moved for poses at the ends of the joint ranges"
+        still = viewer.camera
+        panel.sliders[0].value = panel.sliders[0].value - 0.02        # a small move: the camera stays
+        assert viewer.camera is still
+        np.testing.assert_allclose(_transform(viewer, f"/meshcat/{viewer.name}")[:3, 3], -still[0], atol=1e-12)
+
+
+def test_the_exported_animation_moves_its_camera_with_the_arm():
+    """A run that turns every joint by several radians: the exported page's camera keys keep the arm wholly in
+    view at every frame, and the live controls' camera agrees with them."""
+    from course_lib.viz.geometry import view_fill
+
+    robot = load_robot("puma600")
+    t = np.linspace(0.0, 4.0, 201)
+    run = SimpleNamespace(t=t, q=np.outer(t, [1.5, 0.8, -0.9, 1.0, 1.2, 2.0]))
+    viewer = viz.Viewer(robot, live=False, name="robot")
+    frames = viewer.animate(run, fps=10)
+    clips = {a["path"]: a["clip"] for a in _decode(_node(viewer, "/").animation)["animations"]}
+    keys = {path: {tr["name"]: tr["keys"] for tr in clips[path]["tracks"]} for path in CAMERA_CLIPS}
+    assert len(keys["/Grid"][".position"]) > 2, "the camera never moved during a run that leaves the first view"
+    T = kinematics.link_frames(robot, viewer.playback.q)
+    for f in range(frames):
+        target = -np.array(_held(keys["/meshcat/robot"][".position"], f))
+        np.testing.assert_allclose(_held(keys["/Grid"][".position"], f), -target, atol=1e-12)
+        x, z, minus_y = _held(keys["/Cameras/default/rotated/<object>"][".position"], f)
+        height, width, inside = view_fill(robot, T[f], (target, np.array([x, -minus_y, z])), viewer._items)
+        assert inside and max(height, width) >= 0.5, (f, height, width)
+        np.testing.assert_allclose(viewer.run_cameras[f][0], target, atol=1e-12)
 
 
 class _PlayingBrowser:
@@ -912,7 +976,7 @@ def test_snapshot_draws_the_tool_where_the_camera_sees_it(name):
     tool = viz.gravity_up_rotation(robot) @ kinematics.forward_kinematics(robot, q)[:3, 3]
     (x, y), = project(tool[None, :], *viewer.camera)[0]
     col, row = int(round(320 + 200 * x)), int(round(200 - 200 * y))
-    patch = rgb[row - 2:row + 3, col - 2:col + 3].reshape(-1, 3)
+    patch = rgb[row - 4:row + 5, col - 4:col + 5].reshape(-1, 3)   # within the sphere (8 px), which a link may half cover
     red = np.array([0xD6, 0x27, 0x28]) / 255
     assert np.min(np.linalg.norm(patch - red, axis=1)) < 0.1, f"no tool red at pixel ({col}, {row})"
 

@@ -55,7 +55,7 @@ import numpy as np
 
 from ..kinematics import as_batch, link_frames
 from ..meshcat_server import OPEN_VIEWERS, current_server, stop_server
-from .geometry import camera_view, gravity_up_rotation, pose, scene_items
+from .geometry import camera_view, follow_view, gravity_up_rotation, pose, scene_items
 from .snapshot import snapshot_png
 from .transport import Window, meshcat_module
 
@@ -163,6 +163,10 @@ class Viewer:
         Draw a payload of ``mass`` [kg] at ``point`` [m] in the last frame.
     q : array_like, shape (n,), optional
         Initial joint angles [rad]; default zeros.  The camera frames the arm at this pose.
+    follow : bool
+        The camera follows the arm (:func:`course_lib.viz.geometry.follow_view`): it stays where it is while
+        the arm, moved by :meth:`show` (a slider, the playback controls), stays wholly in view and spans at
+        least half of it, and is framed on the new pose otherwise.  False: it stays where it was put.
 
     Attributes
     ----------
@@ -174,10 +178,14 @@ class Viewer:
         This viewer's scene on the server (unique in the kernel).
     playback : Playback or None
         The controls of the run animated last (:meth:`animate`).
+    camera : (ndarray, ndarray)
+        The camera's target and offset [m] (:meth:`set_camera`).
+    run_cameras : list of (ndarray, ndarray)
+        The camera of every frame of the run animated last, as the exported page's animation moves it.
     """
 
     def __init__(self, robot, live: bool | None = None, name: str = "robot", frames: bool = True,
-                 com: bool = True, payload=None, q=None):
+                 com: bool = True, payload=None, q=None, follow: bool = True):
         mc = meshcat_module()
         self.robot = robot
         self.name = _slug(name)
@@ -189,6 +197,9 @@ class Viewer:
         self._root = self.vis[self.name]
         self._frame_nodes = [self._root[f"frame{k}"] for k in range(robot.n + 1)]
         self.playback = None
+        self.follow = bool(follow)
+        self.camera = None
+        self.run_cameras = []
         q0 = np.zeros(robot.n) if q is None else q
         self.q = np.zeros(robot.n)
         self.frames_T = np.tile(np.eye(4), (robot.n + 1, 1, 1))
@@ -241,22 +252,28 @@ class Viewer:
 
     def set_camera(self, target, offset) -> None:
         """Look at ``target`` [m] from ``target + offset`` [m] (world frame, gravity down -z)."""
-        target, offset = np.asarray(target, dtype=float), np.asarray(offset, dtype=float)
-        if target.shape != (3,) or offset.shape != (3,) or not np.all(np.isfinite(np.r_[target, offset])) \
-                or not np.linalg.norm(offset) > 0:
-            raise ValueError(f"camera target and offset must be 3 finite numbers [m], offset non-zero; "
-                             f"got {target.tolist()} and {offset.tolist()}")
+        target, offset = _check_camera(target, offset)
         self.camera = (target, offset)
         # meshcat's orbit controls always look at the scene's origin: shift the arm (and the ground grid)
-        # so that the target sits there, and put the camera at the offset; its node is y-up, world
-        # (x, y, z) is (x, z, -y) there
-        self._root.set_transform(pose(gravity_up_rotation(self.robot), -target))
-        self.vis["/Grid"].set_transform(pose(p=-target))
-        self.vis["/Cameras/default/rotated/<object>"].set_property(
-            "position", [float(offset[0]), float(offset[2]), float(-offset[1])])
+        # so that the target sits there, and put the camera at the offset (:func:`_camera_commands`)
+        for path, kind, value in _camera_commands(self.robot, self.name, target, offset):
+            if kind == "transform":
+                self.vis[path].set_transform(value)
+            else:
+                self.vis[path].set_property("position", value)
+
+    def _camera_keys(self, anim, frame: int, target, offset) -> None:
+        """Key frame ``frame`` of animation ``anim`` on the camera ``(target, offset)`` (:meth:`set_camera`'s moves)."""
+        for path, kind, value in _camera_commands(self.robot, self.name, *_check_camera(target, offset)):
+            with anim.at_frame(self.vis[path], frame) as key:
+                if kind == "transform":
+                    key.set_transform(value)
+                else:
+                    key.set_property("position", "vector3", value)
 
     def show(self, q) -> None:
-        """Draw the arm at joint values ``q`` (shape (n,); rad, m for a prismatic joint)."""
+        """Draw the arm at joint values ``q`` (shape (n,); rad, m for a prismatic joint); the camera follows it
+        (``follow``)."""
         qb, single = as_batch(q, self.robot.n)
         if not single:
             raise ValueError(f"show takes one pose of shape ({self.robot.n},); got shape {np.shape(q)} "
@@ -267,14 +284,19 @@ class Viewer:
         for k in range(1, self.robot.n + 1):
             self._frame_nodes[k].set_transform(T[k])
         self.q, self.frames_T = qb[0].copy(), T
+        if self.follow and self.camera is not None:
+            view = follow_view(self.robot, T, self.camera, self._items)
+            if view is not self.camera:
+                self.set_camera(*view)
 
     def animate(self, result, fps: float = 30.0, max_frames: int = 600, play: bool = True,
                 repetitions: int = 1) -> int:
         """Show a trajectory with playback controls (:attr:`playback`), paused at its first frame.
 
-        The live scene is stepped by the controls (play/pause, time slider, speed).
-        The exported page (:meth:`export_html`) also gets the run as a meshcat
-        animation, which plays by itself there (``play``, ``repetitions``).
+        The live scene is stepped by the controls (play/pause, time slider, speed), the camera
+        following the arm as it does for :meth:`show`.  The exported page (:meth:`export_html`) also gets
+        the run as a meshcat animation, which plays by itself there (``play``, ``repetitions``), with the
+        same camera moves: framed on the first frame, framed again wherever the arm would leave the view.
 
         Parameters
         ----------
@@ -301,17 +323,26 @@ class Viewer:
         frames = len(tf)
         rate = (frames - 1) / float(tf[-1] - tf[0]) if frames > 1 else fps
         T = link_frames(self.robot, qf)
+        views = [camera_view(self.robot, T[0], items=self._items)] if self.follow else [self.camera]
+        for f in range(1, frames if self.follow else 0):
+            views.append(follow_view(self.robot, T[f], views[-1], self._items))
         anim = mc.animation.Animation(default_framerate=rate)
         for f in range(frames):
             with anim.at_frame(self._root, f) as frame:
                 for k in range(1, self.robot.n + 1):
                     frame[f"frame{k}"].set_transform(T[f, k])
+        # the camera's moves, held between them (a key on the frame before each move as well as on it)
+        moves = [0] + [f for f in range(1, len(views)) if views[f] is not views[f - 1]]
+        for f in sorted({f for m in moves for f in (m - 1, m) if f >= 0}):
+            self._camera_keys(anim, f, *views[f])
         self._window.local_only = True     # the live scene is driven by the playback controls
         try:
             self.vis.set_animation(anim, play=play, repetitions=int(repetitions))
         finally:
             self._window.local_only = False
-        self.frame_camera(frames_T=T[:: max(1, frames // 20)])   # the whole run in view
+        self.run_cameras = views if self.follow else views * frames
+        if self.follow:
+            self.set_camera(*views[0])
         self.playback = Playback(self, result, fps=fps, max_frames=max_frames)
         return frames
 
@@ -420,6 +451,24 @@ class ViewerOutput:
         display(HTML(self.data))
         if self.viewer.playback is not None:
             display(self.viewer.playback)
+
+
+def _check_camera(target, offset):
+    target, offset = np.asarray(target, dtype=float), np.asarray(offset, dtype=float)
+    if target.shape != (3,) or offset.shape != (3,) or not np.all(np.isfinite(np.r_[target, offset])) \
+            or not np.linalg.norm(offset) > 0:
+        raise ValueError(f"camera target and offset must be 3 finite numbers [m], offset non-zero; "
+                         f"got {target.tolist()} and {offset.tolist()}")
+    return target, offset
+
+
+def _camera_commands(robot, name: str, target, offset):
+    """What puts the camera at ``(target, offset)``: (path, "transform" or "position", value) for the arm's node
+    (shifted so that the target sits at the origin, where meshcat's orbit controls look), the ground grid
+    (shifted alike) and the camera (at the offset; its node is y-up: world (x, y, z) is (x, z, -y) there)."""
+    return [(f"/meshcat/{name}", "transform", pose(gravity_up_rotation(robot), -target)),
+            ("/Grid", "transform", pose(p=-target)),
+            ("/Cameras/default/rotated/<object>", "position", [float(offset[0]), float(offset[2]), float(-offset[1])])]
 
 
 def check_result(result, n: int):

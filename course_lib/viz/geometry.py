@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["COLORS", "Item", "arm_scale", "prismatic_travel", "gravity_up_rotation", "align_y", "scene_items",
-           "camera_view", "world_points", "pose"]
+           "camera_view", "follow_view", "view_fill", "project", "world_points", "pose"]
 
 #: Colours (0xRRGGBB) of the scene.
 COLORS = {"joint": 0xFF8C00, "link": (0x4682B4, 0x2E8B57), "base": 0x808080, "tool": 0xD62728,
@@ -50,6 +50,12 @@ COLORS = {"joint": 0xFF8C00, "link": (0x4682B4, 0x2E8B57), "base": 0x808080, "to
 VIEW_FROM = np.array([1.1, -1.1, 0.8])
 #: meshcat's camera: vertical field of view [deg].
 FOV_DEG = 75.0
+#: Width over height of a viewer's box in a notebook (:meth:`course_lib.viz.Viewer.html`).
+ASPECT = 1.6
+#: A camera keeps its place while the arm stays inside this fraction of the view's half-height and half-width
+#: and spans at least :data:`FOLLOW_MIN_FILL` of its height (or of its width); otherwise it is framed again.
+FOLLOW_MARGIN = 0.97
+FOLLOW_MIN_FILL = 0.5
 
 
 def arm_scale(robot) -> float:
@@ -242,15 +248,70 @@ def world_points(robot, frames_T: np.ndarray, items=None) -> np.ndarray:
     return np.asarray(pts) @ R.T
 
 
-def camera_view(robot, frames_T: np.ndarray, fill: float = 0.75):
+def project(points: np.ndarray, target: np.ndarray, offset: np.ndarray):
+    """Perspective projection of world points seen from ``target + offset`` looking at ``target``.
+
+    Returns
+    -------
+    xy : ndarray, shape (M, 2)
+        Image coordinates in units of the half-height of the view (``y`` up).
+    depth : ndarray, shape (M,)
+        Distance along the viewing direction [m] (larger is farther).
+    """
+    eye = np.asarray(target, float) + np.asarray(offset, float)
+    forward = -np.asarray(offset, float) / np.linalg.norm(offset)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = np.asarray(points, float) - eye
+    depth = rel @ forward
+    scale = 1.0 / (np.maximum(depth, 1e-6) * np.tan(np.radians(FOV_DEG) / 2))
+    return np.column_stack([(rel @ right) * scale, (rel @ up) * scale]), depth
+
+
+def view_fill(robot, frames_T: np.ndarray, view, items=None):
+    """How the arm at the link frames ``frames_T`` (n+1, 4, 4) sits in the camera ``view = (target, offset)``.
+
+    Returns
+    -------
+    height, width : float
+        The fractions of the view's height and width the arm spans (the box is :data:`ASPECT` times wider than high).
+    inside : bool
+        Every drawn point is in front of the camera and within :data:`FOLLOW_MARGIN` of the view's edges.
+    """
+    xy, depth = project(world_points(robot, frames_T, items), *view)
+    height, width = float(np.ptp(xy[:, 1])) / 2, float(np.ptp(xy[:, 0])) / 2 / ASPECT
+    inside = bool(np.all(depth > 0) and np.all(np.abs(xy[:, 1]) <= FOLLOW_MARGIN)
+                  and np.all(np.abs(xy[:, 0]) <= FOLLOW_MARGIN * ASPECT))
+    return height, width, inside
+
+
+def follow_view(robot, frames_T: np.ndarray, view, items=None, fill: float = 0.75):
+    """The camera that follows the arm: ``view`` itself while the arm at ``frames_T`` stays wholly in it and spans
+    at least :data:`FOLLOW_MIN_FILL` of its height or width, else :func:`camera_view` of this pose.
+
+    The camera stands still while the arm moves inside the picture (the arm's own motion is what the student
+    sees, against a still base and ground), and is framed again on the pose only when the arm would leave
+    the picture or shrink under half of it.  ``view`` None: :func:`camera_view`.
+    """
+    if view is not None:
+        height, width, inside = view_fill(robot, frames_T, view, items)
+        if inside and max(height, width) >= FOLLOW_MIN_FILL:
+            return view
+    return camera_view(robot, frames_T, fill=fill, items=items)
+
+
+def camera_view(robot, frames_T: np.ndarray, fill: float = 0.75, items=None):
     """Where the camera looks at and from so that the arm fills ``fill`` of the view's height.
 
-    ``frames_T``: the link frames of one pose (n+1, 4, 4) or of several (F, n+1, 4, 4), all in view.
+    ``frames_T``: the link frames of one pose (n+1, 4, 4) or of several (F, n+1, 4, 4), all in view;
+    ``items``: what is drawn (default :func:`scene_items`).
 
     The camera looks at the centre of the arm's bounding box (world frame, gravity
     down) from the direction :data:`VIEW_FROM`, at the distance where the arm's
     height spans ``fill`` of meshcat's vertical field of view (:data:`FOV_DEG`),
-    or nearer where its width would leave a view 1.6 times wider than high.
+    or farther where its width would leave a view :data:`ASPECT` times wider than high.
+    The distance is the arm's own size, so a small arm and a large one fill the view alike.
 
     Returns
     -------
@@ -259,7 +320,7 @@ def camera_view(robot, frames_T: np.ndarray, fill: float = 0.75):
     """
     if not 0 < fill <= 1:
         raise ValueError(f"fill must be in (0, 1], got {fill!r}")
-    pts = world_points(robot, frames_T)
+    pts = world_points(robot, frames_T, items)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     target = 0.5 * (lo + hi)
     d = VIEW_FROM / np.linalg.norm(VIEW_FROM)
@@ -272,17 +333,24 @@ def camera_view(robot, frames_T: np.ndarray, fill: float = 0.75):
         rel = pts - (target + distance * d)
         depth = -(rel @ d)
         x, y = (rel @ right) / (depth * tan), (rel @ up) / (depth * tan)
-        return x, y, max(np.ptp(y) / 2 / fill, np.ptp(x) / 2 / 1.52)
+        return x, y, max(np.ptp(y) / 2 / fill, np.ptp(x) / 2 / (0.95 * ASPECT))
 
     size = float(np.max(np.linalg.norm(pts - target, axis=1))) + 1e-3
     distance = 4.0 * size
-    for _ in range(6):  # perspective: the distance where the arm fills the view, then centre it
+    for _ in range(25):  # perspective: the distance where the arm fills the view, then centre it (damped)
         near = float(np.max((pts - target) @ d)) + 0.4 * size   # the camera keeps away from every point
         lo, hi = near, near + 40.0 * size
-        for _ in range(50):
+        for _ in range(24):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if extent(target, mid)[2] > 1.0 else (lo, mid)
         distance = hi
         x, y, _ = extent(target, distance)
-        target = target + (0.5 * (y.max() + y.min()) * up + 0.5 * (x.max() + x.min()) * right) * distance * tan
+        shift = 0.5 * (y.max() + y.min()) * up + 0.5 * (x.max() + x.min()) * right
+        if np.max(np.abs(shift)) < 1e-3:
+            break
+        target = target + 0.6 * shift * distance * tan
+    x, y, _ = extent(target, distance)
+    while np.max(np.abs(y)) > FOLLOW_MARGIN or np.max(np.abs(x)) > 0.95 * ASPECT:   # centring left it short
+        distance *= 1.05
+        x, y, _ = extent(target, distance)
     return target, distance * d

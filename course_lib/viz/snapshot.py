@@ -21,33 +21,12 @@ import io
 
 import numpy as np
 
-from .geometry import FOV_DEG, camera_view, gravity_up_rotation, scene_items
+from .geometry import FOV_DEG, camera_view, gravity_up_rotation, project, scene_items
 
 __all__ = ["snapshot_png", "project"]
 
 #: Background of the snapshot (meshcat's sky blue, top of its gradient).
 BACKGROUND = "#87cefa"
-
-
-def project(points: np.ndarray, target: np.ndarray, offset: np.ndarray):
-    """Perspective projection of world points seen from ``target + offset`` looking at ``target``.
-
-    Returns
-    -------
-    xy : ndarray, shape (M, 2)
-        Image coordinates in units of the half-height of the view (``y`` up).
-    depth : ndarray, shape (M,)
-        Distance along the viewing direction [m] (larger is farther).
-    """
-    eye = np.asarray(target, float) + np.asarray(offset, float)
-    forward = -np.asarray(offset, float) / np.linalg.norm(offset)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    rel = np.asarray(points, float) - eye
-    depth = rel @ forward
-    scale = 1.0 / (np.maximum(depth, 1e-6) * np.tan(np.radians(FOV_DEG) / 2))
-    return np.column_stack([(rel @ right) * scale, (rel @ up) * scale]), depth
 
 
 def _hex(color: int) -> str:
