@@ -1,6 +1,6 @@
 """Matplotlib plots of simulation results (the only plotting the notebooks need; matplotlib only).
 
-Every function draws on a given ``ax`` (or a new figure) and returns the axes,
+Every function draws on a given ``ax`` (or a new figure, laid out so that no label is cut) and returns the axes,
 so notebooks can compose panels.  Units on every axis label, a legend on every
 plot of several curves.  :func:`describe_time` and :func:`describe_value` turn a
 missing result (``nan``, ``inf``) into words, so that none reaches a student.
@@ -43,9 +43,10 @@ def describe_time(value, missing: str, fmt: str = ".2f") -> str:
 
 
 def _axes(ax):
+    """``ax``, or the axes of a new figure laid out so that its labels stay whole (constrained layout)."""
     if ax is None:
         import matplotlib.pyplot as plt
-        _, ax = plt.subplots(figsize=(7, 3.2))
+        _, ax = plt.subplots(figsize=(7, 3.2), layout="constrained")
     return ax
 
 

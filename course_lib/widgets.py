@@ -291,16 +291,21 @@ class ParameterExplorer:
         """The controls' current values, by parameter name."""
         return {name: c.value for name, c in self.controls.items()}
 
-    def _png(self) -> bytes:
-        import io
-
+    def figure(self):
+        """The plot of the last result: ``(fig, note)``, a matplotlib ``Figure`` (Agg, no pyplot) that ``draw``
+        drew on, and what ``draw`` returned."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=self.figsize, dpi=90)
         FigureCanvasAgg(fig)
         fig.subplots_adjust(left=0.1, right=0.97, bottom=0.16, top=0.88)   # fixed margins: tight_layout is slow
-        note = self.draw(self.result, fig)
+        return fig, self.draw(self.result, fig)
+
+    def _png(self) -> bytes:
+        import io
+
+        fig, note = self.figure()
         buf = io.BytesIO()
         fig.savefig(buf, format="png")
         self.note = note
