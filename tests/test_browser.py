@@ -11,12 +11,14 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from browser_tools import launch, rgb
 from course_lib import load_robot, viz
 
 pytest.importorskip("meshcat")
@@ -51,33 +53,68 @@ def chromium():
 
 
 def screenshot(chromium, url: str, out: Path, budget_ms: int = 1000, offline: bool = False,
-               live: bool = False) -> np.ndarray:
+               live: bool = False, size=SIZE) -> np.ndarray:
     """RGB pixels (H, W, 3) in [0, 1] of ``url`` rendered by headless Chromium.
 
     A page from a file runs on virtual time (``budget_ms`` of it, as fast as the machine draws).  A
     live page keeps its websocket open, on which Chromium's virtual time never runs out (it hung
-    for good here), so it is shot after ``budget_ms`` of real time instead (``--timeout``).
+    for good here), and a command-line shot after real time (``--timeout``) was taken before the
+    scene came in; a live page is shot by Playwright after ``budget_ms`` of real time instead.
     """
-    timing = f"--timeout={budget_ms}" if live else f"--virtual-time-budget={budget_ms}"
+    if live:
+        return _playwright_shots(chromium, url, size, lambda image: None, budget_ms / 1000.0)
+    timing = f"--virtual-time-budget={budget_ms}"
     with tempfile.TemporaryDirectory() as profile:
         args = [chromium, *FLAGS, *(OFFLINE if offline else []), f"--user-data-dir={profile}",
-                f"--window-size={SIZE[0]},{SIZE[1]}", timing, f"--screenshot={out}", url]
+                f"--window-size={size[0]},{size[1]}", timing, f"--screenshot={out}", url]
         proc = subprocess.run(args, capture_output=True, text=True, timeout=90)
     assert out.exists(), f"Chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-2000:]}"
     return mpimg.imread(out)[..., :3]
 
 
 def live_shot(chromium, url: str, out: Path) -> np.ndarray:
-    """The arm's pixels of a live page once it has drawn all of its scene: shots after 2, 4, 8 and 15 s of
-    real time (a loaded machine draws late, and the scene arrives in parts), the first that shows the arm
-    and agrees with the shot before it."""
-    last = None
-    for budget_ms in (2000, 4000, 8000, 15000):
-        mask = arm_mask(screenshot(chromium, url, out, budget_ms=budget_ms, live=True))
-        if last is not None and mask.sum() > PIXELS_DRAWN and (mask != last).sum() < 0.02 * mask.sum():
-            break
-        last = mask
-    return mask
+    """The arm's pixels of a live page once it has drawn all of its scene (:func:`live_image`)."""
+    return arm_mask(live_image(chromium, url, out))
+
+
+def live_image(chromium, url: str, out: Path, size=SIZE, timeout: float = 60.0) -> np.ndarray:
+    """A live page's picture once it has drawn all of its scene (a loaded machine draws late, and the scene
+    arrives in parts): shot every half second in Playwright's headless Chromium, the first shot that shows
+    the arm and agrees with the one before it; written to ``out``."""
+    last = [None]
+
+    def settled(image):
+        mask = arm_mask(image)
+        ok = last[0] is not None and mask.sum() > PIXELS_DRAWN and (mask != last[0]).sum() < 0.02 * mask.sum()
+        last[0] = mask
+        return ok
+
+    image = _playwright_shots(chromium, url, size, settled, timeout)
+    mpimg.imsave(out, image)
+    return image
+
+
+def _playwright_shots(chromium, url: str, size, done, timeout: float) -> np.ndarray:
+    """Shots of ``url`` every half second until ``done(image)`` or ``timeout`` seconds: the last one."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        browser = launch(p, chromium)
+        try:
+            page = browser.new_page(viewport={"width": int(size[0]), "height": int(size[1])})
+            page.goto(url)
+            end = time.monotonic() + timeout
+            while True:
+                time.sleep(0.5)
+                image = rgb(page.screenshot())
+                if done(image) or time.monotonic() > end:
+                    return image
+        finally:
+            browser.close()
+
+
+def drawn(image: np.ndarray, empty: np.ndarray) -> np.ndarray:
+    """The pixels where a shot differs from the empty scene seen by the same camera: the arm, links included."""
+    return np.abs(image - empty).max(axis=-1) > 0.12
 
 
 def arm_mask(rgb: np.ndarray) -> np.ndarray:
@@ -107,16 +144,24 @@ def _run():
 
 @pytest.fixture(scope="module")
 def camera():
-    """The camera every page of these tests uses: the one framing the run (what animate picks)."""
+    """The cameras of the run's first and last frames (where animate puts the exported page's camera)."""
     viewer = viz.Viewer(load_robot("puma600"), live=False)
     viewer.animate(_run())
-    return viewer.camera
+    return viewer.run_cameras[0], viewer.run_cameras[-1]
 
 
-def _still(robot, q, path, camera):
-    viewer = viz.Viewer(robot, live=False, q=q)
+def _still(robot, q, path, camera, **options):
+    viewer = viz.Viewer(robot, live=False, q=q, follow=False, **options)
     viewer.set_camera(*camera)
     return viewer.export_html(path)
+
+
+def _empty(robot, path, camera):
+    """The control: the same camera and background, no arm."""
+    empty = viz.Viewer(robot, live=False, follow=False)
+    empty.set_camera(*camera)
+    empty._root.delete()
+    return empty.export_html(path)
 
 
 @pytest.fixture(scope="module")
@@ -125,12 +170,9 @@ def static_masks(chromium, tmp_path_factory, camera):
     tmp = tmp_path_factory.mktemp("pages")
     robot = load_robot("puma600")
     qa, qb = _poses()
-    empty = viz.Viewer(robot, live=False)
-    empty.set_camera(*camera)
-    empty._root.delete()  # same camera and background, no arm
-    files = {"empty": empty.export_html(tmp / "empty.html"),
-             "a": _still(robot, qa, tmp / "a.html", camera),
-             "b": _still(robot, qb, tmp / "b.html", camera)}
+    files = {"empty": _empty(robot, tmp / "empty.html", camera[0]),
+             "a": _still(robot, qa, tmp / "a.html", camera[0]),
+             "b": _still(robot, qb, tmp / "b.html", camera[1])}
     return {k: arm_mask(screenshot(chromium, p.as_uri(), tmp / f"{k}.png", offline=True)) for k, p in files.items()}
 
 
@@ -178,7 +220,7 @@ def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, st
     try:
         viewer = viz.Viewer(load_robot("puma600"), live=True, q=qa)
         assert viewer.live, "the live viewer did not start"
-        viewer.set_camera(*camera)
+        viewer.set_camera(*camera[0])
         token = viz.current_server().token
         assert f"/{token}/scene/{viewer.scene_id}/" in viewer.url
         a = live_shot(chromium, viewer.url, tmp_path / "live_a.png")
@@ -198,7 +240,89 @@ def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, st
         b = live_shot(chromium, viewer.url, tmp_path / "live_b.png")
         _assert_drawn_and_moved(a, b, "live viewer, a pose and then sliders moved to another")
         _close(a, static_masks["a"], "live page at the first pose")
-        _close(b, static_masks["b"], "live page at the second pose")
+        still_b = _still(viewer.robot, qb, tmp_path / "b.html", viewer.camera)   # where the camera followed it
+        _close(b, arm_mask(screenshot(chromium, still_b.as_uri(), tmp_path / "b.png", offline=True)),
+               "live page at the second pose")
         assert viewer.live, "the server stopped answering after the browser visits"
+    finally:
+        viz.stop_server()
+
+
+#: A viewer's box in a notebook: 1.6 times wider than high (course_lib.viz.Viewer.html).
+BOX = (640, 400)
+
+
+def _live_viewer_rows(chromium, tmp_path, viewer, label):
+    """The live page of ``viewer`` shot in a notebook box's shape, and what of it is the arm (against an empty
+    scene with the same camera): (drawn pixels, rows spanned, label)."""
+    image = live_image(chromium, viewer.url, tmp_path / f"{label}.png", size=BOX)
+    control = viz.Viewer(viewer.robot, live=True, name=f"{label}_empty", follow=False)
+    control.set_camera(*viewer.camera)
+    control._root.delete()                      # the same page and camera, no arm
+    last = [None]
+
+    def still(image):                           # two successive shots agree, after at least 3 s
+        same = last[0] is not None and len(last) > 6 and np.abs(image - last[0]).max() < 0.02
+        last[0] = image
+        last.append(None)
+        return same
+
+    empty = _playwright_shots(chromium, control.url, BOX, still, 30.0)
+    arm = drawn(image, empty)
+    rows = np.flatnonzero(arm.sum(axis=1) >= 2)
+    assert rows.size, f"{label}: nothing of the arm is drawn"
+    return arm, int(rows[-1] - rows[0] + 1)
+
+
+@pytest.mark.slow
+def test_the_arm_fills_half_the_live_view_in_notebook_07(chromium, tmp_path, monkeypatch):
+    """Notebook 07's PUMA 600 viewers, live in Chromium at a notebook box's shape: the parameter explorer's
+    (q = 0) and the Test3 player's (with the 1 kg payload, paused at the start of a run that, like Son's
+    Test3, turns every joint by several radians).  The rows that differ from the empty scene span at least
+    half the picture's height, and none touches its edge."""
+    from course_lib.adaptive import READY
+
+    viz.stop_server()
+    monkeypatch.delenv("COURSE_LIB_MESHCAT_PORT", raising=False)
+    puma = load_robot("puma600")
+    try:
+        t = np.linspace(0.0, 10.0, 1001)
+        test3 = SimpleNamespace(t=t, q=np.array(READY) + np.outer(np.sin(0.7 * t), [3.0, 2.0, 2.5, 3.0, 2.0, 3.0]))
+        for label, options, run in (("puma600_stc", {}, None),
+                                    ("puma600_test3", {"q": READY, "payload": (1.0, puma.links[-1].com)}, test3)):
+            viewer = viz.Viewer(puma, live=True, name=label, **options)
+            if run is not None:
+                viewer.animate(run)                 # what viz.play shows: paused at t = 0
+            arm, height = _live_viewer_rows(chromium, tmp_path, viewer, label)
+            print(f"\n{label}: the arm spans {height} of {BOX[1]} rows")
+            assert height >= BOX[1] / 2, f"{label}: the arm spans {height} of the view's {BOX[1]} rows"
+            edges = arm[0].any() or arm[-1].any() or arm[:, 0].any() or arm[:, -1].any()
+            assert not edges, f"{label}: the arm touches the view's edge"
+    finally:
+        viz.stop_server()
+
+
+@pytest.mark.slow
+def test_sliders_keep_the_arm_in_the_live_view(chromium, tmp_path, monkeypatch):
+    """The PUMA's sliders, one joint at a time, to the ends of their ranges (the arm reaching out to one side
+    and down): in the live page the arm is still wholly in view and spans at least half of its height."""
+    from course_lib.widgets import JointSliders
+
+    viz.stop_server()
+    monkeypatch.delenv("COURSE_LIB_MESHCAT_PORT", raising=False)
+    puma = load_robot("puma600")
+    try:
+        viewer = viz.Viewer(puma, live=True, name="puma")
+        first = viewer.camera
+        panel = JointSliders(puma, viewer=viewer)
+        extreme = [panel.sliders[0].max, panel.sliders[1].max, panel.sliders[2].min, 0.0, panel.sliders[4].max, 0.0]
+        for slider, value in zip(panel.sliders, extreme):
+            slider.value = float(value)
+        arm, height = _live_viewer_rows(chromium, tmp_path, viewer, "extreme")
+        print(f"\nsliders at the ends of their ranges: the arm spans {height} of {BOX[1]} rows")
+        edges = arm[0].any() or arm[-1].any() or arm[:, 0].any() or arm[:, -1].any()
+        assert not edges, "the arm moved by the sliders touches the view's edge"
+        assert height >= BOX[1] / 2, f"the arm moved by the sliders spans {height} of {BOX[1]} rows"
+        assert viewer.camera is not first, "the camera stayed where it was"
     finally:
         viz.stop_server()
