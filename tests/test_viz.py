@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import json
 import os
 import re
 import shutil
@@ -1015,8 +1016,6 @@ def test_live_output_keeps_a_snapshot_and_hides_the_page_until_it_connects(serve
 def test_a_saved_notebook_keeps_the_snapshot_and_never_the_token(server_env):
     """The pre-save hook writes a live viewer's output as its snapshot: the page's URL (with the server's
     token) stays in the browser's open notebook only."""
-    import json
-
     from course_lib.viz.saving import pre_save_hook
 
     viewer = viz.Viewer(load_robot("puma600"), live=True, name="puma")
@@ -1034,3 +1033,109 @@ def test_a_saved_notebook_keeps_the_snapshot_and_never_the_token(server_env):
     assert first == second                                          # a string or nbformat's list of lines
     assert "<iframe" not in first and 'src="data:image/png;base64,' in first and "run the cell to make it live" in first
     assert other == "<iframe src='x'></iframe>"                    # not a viewer's: left alone
+
+
+def _snapshots(page: str) -> list:
+    return [_png_rgb(base64.b64decode(b)) for b in re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)]
+
+
+def test_a_saved_notebook_shows_the_pose_the_sliders_dragged_to(monkeypatch, tmp_path):
+    """The cell shows the viewer at one pose, the sliders then move it: the pre-save hook writes the viewer's output
+    and the panel's fallback with the snapshot of the dragged pose (the same picture the viewer draws of it), not
+    the pose of the cell's run; a closed viewer leaves no still behind."""
+    from course_lib.viz.saving import pre_save_hook, stills_dir
+    from course_lib.widgets import JointSliders
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    robot = load_robot("puma600")
+    q_run, q_drag = np.zeros(6), np.radians([60.0, -40.0, 50.0, 0.0, 45.0, 0.0])
+    viewer = viz.Viewer(robot, live=False, q=q_run, name="puma")
+    viewer.keep_stills = True                 # as in a Jupyter kernel
+    shown = viewer.html()                     # what the viewer's cell shows
+    panel = JointSliders(robot, viewer=viewer, q=q_run)
+    bundle = panel._repr_mimebundle_()
+    at_run = viewer.snapshot_png(size=(672, 420))
+    for slider, value in zip(panel.sliders, q_drag):     # the student's drags, one joint at a time
+        slider.value = float(value)
+    np.testing.assert_allclose(viewer.q, q_drag, atol=np.pi / 360)
+    dragged = _png_rgb(viewer.snapshot_png(size=(672, 420)))
+    nb = {"metadata": {}, "cells": [
+        {"cell_type": "code", "outputs": [{"output_type": "display_data", "metadata": {},
+                                           "data": {"text/html": shown, "text/plain": "<HTML>"}}]},
+        {"cell_type": "code", "outputs": [{"output_type": "display_data", "metadata": {}, "data": bundle}]}]}
+    pre_save_hook({"type": "notebook", "content": nb})
+    saved = [nb["cells"][0]["outputs"][0]["data"]["text/html"], nb["cells"][1]["outputs"][0]["data"]["text/html"]]
+    for label, page in zip(("the viewer's output", "the sliders' fallback"), saved):
+        (png,) = _snapshots(page)
+        assert png.shape == dragged.shape, label
+        assert np.abs(png - dragged).max() < 1e-6, f"{label}: the saved snapshot is not the dragged pose"
+        assert np.mean(np.abs(png - _png_rgb(at_run)) > 0.1) > 0.01, f"{label}: the saved snapshot is the run's pose"
+    assert [p.name for p in stills_dir().iterdir()] == [f"{viewer.scene_id}.json"]
+    viewer.close()
+    assert not list(stills_dir().iterdir()), "a closed viewer left its still behind"
+
+
+def test_a_broken_still_keeps_the_old_snapshot_and_says_why(monkeypatch, tmp_path, caplog):
+    from course_lib.viz.saving import refresh_snapshots, stills_dir
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    viewer = viz.Viewer(load_robot("planar_2r"), live=False, name="arm")
+    viewer.keep_stills = True
+    page = viewer.html()
+    still = stills_dir() / f"{viewer.scene_id}.json"
+    spec = json.loads(still.read_text())
+    spec["frames_T"] = [[1.0, 2.0]]
+    still.write_text(json.dumps(spec))
+    nb = {"cells": [{"cell_type": "code", "outputs": [{"output_type": "display_data", "data": {"text/html": page}}]}]}
+    assert refresh_snapshots(nb) == 0 and nb["cells"][0]["outputs"][0]["data"]["text/html"] == page
+    assert str(still) in caplog.text and "'frames_T'" in caplog.text and "shape (1, 2)" in caplog.text
+
+
+@pytest.mark.slow
+def test_in_a_kernel_the_saved_snapshot_follows_the_browsers_drags(monkeypatch, tmp_path):
+    """A real kernel: a cell shows a live viewer, the next its sliders; the browser's drags arrive as the widget
+    messages JupyterLab sends; the notebook server's pre-save hook (here, on the outputs the kernel sent) then
+    writes the snapshot of the pose dragged to, the very picture the kernel's viewer draws of it."""
+    jupyter_client = pytest.importorskip("jupyter_client")
+    from course_lib.viz.saving import pre_save_hook
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))     # the kernel's and the server's, shared
+    km, kc = jupyter_client.manager.start_new_kernel(kernel_name="python3")
+    outputs, printed = [], []
+
+    def run(code):
+        def hook(msg):
+            if msg["msg_type"] in ("display_data", "execute_result"):
+                outputs.append({"output_type": msg["msg_type"], "metadata": {}, "data": msg["content"]["data"]})
+            elif msg["msg_type"] == "stream" and msg["content"]["name"] == "stdout":
+                printed.append(msg["content"]["text"])
+        reply = kc.execute_interactive(code, timeout=120, output_hook=hook)
+        assert reply["content"]["status"] == "ok", reply["content"]
+
+    try:
+        run("from course_lib import load_robot, viz\nfrom course_lib.widgets import JointSliders\n"
+            "robot = load_robot('puma600')\nviewer = viz.Viewer(robot, name='puma')\nviewer.display()")
+        run("panel = JointSliders(robot, viewer=viewer)\npanel")
+        run("print(' '.join(s.model_id for s in panel.sliders))")
+        sliders = printed.pop().split()
+        q_drag = np.round(np.radians([60.0, -40.0, 50.0, 0.0, 45.0, 0.0]) / (np.pi / 180)) * (np.pi / 180)
+        for model_id, value in zip(sliders, q_drag):             # what the browser sends for a drag
+            msg = kc.session.msg("comm_msg", {"comm_id": model_id, "data": {
+                "method": "update", "state": {"value": float(value)}, "buffer_paths": []}})
+            kc.shell_channel.send(msg)
+        run("import numpy as np, base64\n"
+            f"assert np.allclose(viewer.q, {q_drag.tolist()}), viewer.q\n"
+            "print(base64.b64encode(viewer.snapshot_png(size=(672, 420))).decode())")
+        dragged = _png_rgb(base64.b64decode(printed.pop()))
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
+    pages = [o["data"]["text/html"] for o in outputs if "course-lib-viewer" in o["data"].get("text/html", "")]
+    assert len(pages) == 2, [sorted(o["data"]) for o in outputs]    # the viewer's output and the panel's fallback
+    before = [_snapshots(p)[0] for p in pages]
+    nb = {"metadata": {}, "cells": [{"cell_type": "code", "outputs": outputs}]}
+    pre_save_hook({"type": "notebook", "content": nb})
+    after = [_snapshots(o["data"]["text/html"])[0] for o in outputs if "course-lib-viewer" in o["data"].get("text/html", "")]
+    for old, new in zip(before, after):
+        assert np.abs(new - dragged).max() < 1e-6, "the saved snapshot is not the pose dragged to"
+        assert np.mean(np.abs(old - dragged) > 0.1) > 0.01, "the cell's own snapshot already showed the dragged pose"

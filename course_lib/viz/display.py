@@ -54,9 +54,10 @@ from pathlib import Path
 import numpy as np
 
 from ..kinematics import as_batch, link_frames
-from ..meshcat_server import OPEN_VIEWERS, current_server, stop_server
+from ..meshcat_server import OPEN_VIEWERS, current_server, note, stop_server
 from .geometry import camera_view, follow_view, gravity_up_rotation, pose, scene_items
-from .snapshot import snapshot_png
+from .saving import forget_still, record_still
+from .snapshot import snapshot_png, still_spec
 from .transport import Window, meshcat_module
 
 __all__ = ["Viewer", "ViewerOutput", "export_html", "play", "viewer_mode", "page_prefix", "check_result",
@@ -182,6 +183,9 @@ class Viewer:
         The camera's target and offset [m] (:meth:`set_camera`).
     run_cameras : list of (ndarray, ndarray)
         The camera of every frame of the run animated last, as the exported page's animation moves it.
+    keep_stills : bool or None
+        Keep the pose shown last for the notebook's pre-save hook (:func:`course_lib.viz.saving.record_still`)
+        once an output of this viewer is shown; None (default): when running in a Jupyter kernel.
     """
 
     def __init__(self, robot, live: bool | None = None, name: str = "robot", frames: bool = True,
@@ -200,6 +204,8 @@ class Viewer:
         self.follow = bool(follow)
         self.camera = None
         self.run_cameras = []
+        self.keep_stills = None
+        self._still_size = None     # the size of the snapshot in this viewer's outputs, once it has one
         q0 = np.zeros(robot.n) if q is None else q
         self.q = np.zeros(robot.n)
         self.frames_T = np.tile(np.eye(4), (robot.n + 1, 1, 1))
@@ -261,6 +267,7 @@ class Viewer:
                 self.vis[path].set_transform(value)
             else:
                 self.vis[path].set_property("position", value)
+        self._record_still()
 
     def _camera_keys(self, anim, frame: int, target, offset) -> None:
         """Key frame ``frame`` of animation ``anim`` on the camera ``(target, offset)`` (:meth:`set_camera`'s moves)."""
@@ -288,6 +295,7 @@ class Viewer:
             view = follow_view(self.robot, T, self.camera, self._items)
             if view is not self.camera:
                 self.set_camera(*view)
+        self._record_still()
 
     def animate(self, result, fps: float = 30.0, max_frames: int = 600, play: bool = True,
                 repetitions: int = 1) -> int:
@@ -347,6 +355,22 @@ class Viewer:
         return frames
 
     # -- output
+    def _record_still(self) -> None:
+        """Keep the pose shown now for the saved notebook's snapshot (:mod:`course_lib.viz.saving`)."""
+        if self._still_size is None or getattr(self, "camera", None) is None:
+            return
+        if self.keep_stills is None:
+            self.keep_stills = _in_kernel()
+        if not self.keep_stills:
+            return
+        try:
+            record_still(self.scene_id, still_spec(self.robot, self.frames_T, self._items, self.camera,
+                                                   size=self._still_size, title=self.robot.name))
+        except OSError as exc:
+            self.keep_stills = False
+            note(f"cannot keep the viewer's last pose for the saved notebook ({exc}); its snapshot shows the "
+                 "pose of the cell's run")
+
     def snapshot_png(self, size=(640, 400)) -> bytes:
         """PNG bytes of the arm as shown now, from the viewer's camera (about 30 kB)."""
         return snapshot_png(self.robot, self.frames_T, items=self._items, view=getattr(self, "camera", None),
@@ -357,7 +381,9 @@ class Viewer:
 
         ``live=False`` (or a static viewer): the snapshot alone.
         """
-        png = base64.b64encode(self.snapshot_png(size=(int(1.6 * height), int(height)))).decode("ascii")
+        self._still_size = (int(1.6 * height), int(height))
+        self._record_still()
+        png = base64.b64encode(self.snapshot_png(size=self._still_size)).decode("ascii")
         url = self.url if live else None
         sid = html.escape(self.scene_id, quote=True)
         box = (f'<div class="course-lib-viewer" data-scene="{sid}" style="position: relative; width: 100%; '
@@ -422,6 +448,8 @@ class Viewer:
         """Remove this scene from the server; the last live viewer to close stops the server."""
         try:
             self._window.drop()
+            if self.keep_stills:
+                forget_still(self.scene_id)
         finally:
             OPEN_VIEWERS.discard(id(self))
             if not OPEN_VIEWERS and current_server() is not None:
@@ -451,6 +479,14 @@ class ViewerOutput:
         display(HTML(self.data))
         if self.viewer.playback is not None:
             display(self.viewer.playback)
+
+
+def _in_kernel() -> bool:
+    """True in a Jupyter kernel (ipykernel), where a notebook server saves the notebook."""
+    import sys
+
+    shell = sys.modules["IPython"].get_ipython() if "IPython" in sys.modules else None
+    return shell is not None and getattr(shell, "kernel", None) is not None
 
 
 def _check_camera(target, offset):

@@ -21,9 +21,9 @@ import io
 
 import numpy as np
 
-from .geometry import FOV_DEG, camera_view, gravity_up_rotation, project, scene_items
+from .geometry import FOV_DEG, Item, camera_view, gravity_up_rotation, project, scene_items
 
-__all__ = ["snapshot_png", "project"]
+__all__ = ["snapshot_png", "project", "still_spec", "png_from_spec"]
 
 #: Background of the snapshot (meshcat's sky blue, top of its gradient).
 BACKGROUND = "#87cefa"
@@ -49,15 +49,60 @@ def snapshot_png(robot, frames_T: np.ndarray, items=None, view=None, size=(640, 
     title : str, optional
         A line written in the top-left corner.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     frames_T = np.asarray(frames_T, dtype=float)
     if frames_T.shape != (robot.n + 1, 4, 4) or not np.all(np.isfinite(frames_T)):
         raise ValueError(f"frames_T must be {robot.n + 1} finite 4x4 transforms, got shape {frames_T.shape}")
     items = scene_items(robot) if items is None else items
-    target, offset = camera_view(robot, frames_T) if view is None else view
-    R = gravity_up_rotation(robot)
+    view = camera_view(robot, frames_T) if view is None else view
+    return _draw(items, frames_T, gravity_up_rotation(robot), view, size, title)
+
+
+def still_spec(robot, frames_T: np.ndarray, items, view, size=(640, 400), title=None) -> dict:
+    """What :func:`snapshot_png` draws, as plain JSON data: :func:`png_from_spec` draws the same PNG from it
+    without the robot (the notebook server does, when it saves a notebook: :mod:`course_lib.viz.saving`)."""
+    return {"items": [{"frame": it.frame, "name": it.name, "kind": it.kind, "size": [float(v) for v in it.size],
+                       "color": int(it.color), "pose": np.asarray(it.pose, float).tolist()} for it in items],
+            "frames_T": np.asarray(frames_T, float).tolist(), "R": gravity_up_rotation(robot).tolist(),
+            "view": [np.asarray(v, float).tolist() for v in view], "size": [int(size[0]), int(size[1])],
+            "title": None if title is None else str(title)}
+
+
+def png_from_spec(spec: dict, source: str = "the still's data") -> bytes:
+    """The PNG of a :func:`still_spec`; a malformed one raises ValueError naming ``source`` and the field."""
+    def field(name, shape=None):
+        try:
+            value = spec[name]
+            if shape is None:
+                return value
+            array = np.asarray(value, dtype=float)
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"{source}: field {name!r} is missing or not numbers") from None
+        if (shape and array.shape[-len(shape):] != shape) or not np.all(np.isfinite(array)):
+            raise ValueError(f"{source}: field {name!r} must be finite numbers of shape (..., "
+                             f"{', '.join(map(str, shape))}), got shape {array.shape}")
+        return array
+
+    frames_T, R = field("frames_T", (4, 4)), field("R", (3, 3))
+    target, offset = field("view", (3,))
+    size = tuple(int(v) for v in field("size", (2,)))
+    if not all(16 <= v <= 4096 for v in size):
+        raise ValueError(f"{source}: field 'size' must be 16..4096 pixels each, got {list(size)}")
+    try:
+        items = [Item(int(d["frame"]), str(d["name"]), str(d["kind"]), tuple(float(v) for v in d["size"]),
+                      int(d["color"]), np.asarray(d["pose"], float).reshape(4, 4)) for d in field("items")]
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{source}: field 'items' holds a malformed item") from None
+    if any(not 0 <= it.frame < len(frames_T) for it in items):
+        raise ValueError(f"{source}: field 'items' names a frame outside 0..{len(frames_T) - 1}")
+    title = field("title")
+    return _draw(items, frames_T, R, (target, offset), size, None if title is None else str(title))
+
+
+def _draw(items, frames_T, R, view, size, title) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    target, offset = view
     w, h = size
     dpi = 100
     fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor=BACKGROUND)
