@@ -1047,6 +1047,7 @@ def test_a_saved_notebook_shows_the_pose_the_sliders_dragged_to(monkeypatch, tmp
     from course_lib.widgets import JointSliders
 
     monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    monkeypatch.chdir(tmp_path)               # a static viewer's panel rewrites viewer_puma.html here
     robot = load_robot("puma600")
     q_run, q_drag = np.zeros(6), np.radians([60.0, -40.0, 50.0, 0.0, 45.0, 0.0])
     viewer = viz.Viewer(robot, live=False, q=q_run, name="puma")
@@ -1070,7 +1071,7 @@ def test_a_saved_notebook_shows_the_pose_the_sliders_dragged_to(monkeypatch, tmp
         assert png.shape == dragged.shape, label
         assert np.abs(png - dragged).max() < 1e-6, f"{label}: the saved snapshot is not the dragged pose"
         assert np.mean(np.abs(png - _png_rgb(at_run)) > 0.1) > 0.01, f"{label}: the saved snapshot is the run's pose"
-    assert [p.name for p in stills_dir().iterdir()] == [f"{viewer.scene_id}.json"]
+    assert [p.name for p in stills_dir().iterdir()] == [f"{viewer.scene_id}.json"], list(stills_dir().iterdir())
     viewer.close()
     assert not list(stills_dir().iterdir()), "a closed viewer left its still behind"
 
