@@ -997,6 +997,25 @@ def test_camera_frames_the_arm():
         assert np.all(np.abs(xy[:, 0]) <= 1.6), name
 
 
+
+#: The poses the notebooks' viewers open at, besides q = 0: 01's q_son (PUMA) and stretched IRB 140, 05's q_des,
+#: 07's READY (with its payload), 09's SO-101 reference pose (jaw locked in the notebook; here at 0).
+NOTEBOOK_POSES = [("puma600", [0.1, -0.5, 0.7, 0.3, 1.0, -0.4], None),
+                  ("irb140", [0.0, np.pi / 2, -np.pi / 2, 0.0, 0.0, 0.0], None),
+                  ("puma600", [0.0, -np.pi / 2, 0.0, 0.0, np.pi / 2, 0.0], (1.0, None)),
+                  ("so101", [-0.5, -0.9, 0.9, 0.9, 0.4, 0.0], None)]
+
+
+@pytest.mark.parametrize("name, q, payload", NOTEBOOK_POSES)
+def test_the_notebooks_viewers_open_with_the_arm_over_half_the_view(name, q, payload):
+    from course_lib.viz.geometry import view_fill
+
+    robot = load_robot(name)
+    viewer = viz.Viewer(robot, live=False, q=q, payload=payload)
+    height, width, inside = view_fill(robot, viewer.frames_T, viewer.camera, viewer._items)
+    assert inside and height >= 0.5, (name, height, width)
+
+
 def test_live_output_keeps_a_snapshot_and_hides_the_page_until_it_connects(server_env):
     puma = viz.Viewer(load_robot("puma600"), live=True, name="puma")
     irb = viz.Viewer(load_robot("irb140"), live=True, name="irb")
