@@ -1159,3 +1159,14 @@ def test_in_a_kernel_the_saved_snapshot_follows_the_browsers_drags(monkeypatch, 
     for old, new in zip(before, after):
         assert np.abs(new - dragged).max() < 1e-6, "the saved snapshot is not the pose dragged to"
         assert np.mean(np.abs(old - dragged) > 0.1) > 0.01, "the cell's own snapshot already showed the dragged pose"
+
+
+def test_stills_a_week_old_are_pruned_and_newer_ones_kept(monkeypatch, tmp_path):
+    from course_lib.viz.saving import STILL_MAX_AGE_S, prune_stills, record_still, stills_dir
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    old, new = record_still("old-1", {}), record_still("new-1", {})
+    stamp = time.time() - STILL_MAX_AGE_S - 60
+    os.utime(old, (stamp, stamp))
+    assert prune_stills() == 1 and sorted(p.name for p in stills_dir().iterdir()) == ["new-1.json"]
+    assert oct(stills_dir().stat().st_mode & 0o777) == "0o700"

@@ -36,7 +36,7 @@ import re
 from pathlib import Path
 
 __all__ = ["WIDGET_VIEW", "strip_widget_views", "strip_live_pages", "refresh_snapshots", "pre_save_hook",
-           "stills_dir", "record_still", "forget_still"]
+           "stills_dir", "record_still", "forget_still", "prune_stills"]
 
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 #: The line left where a widget without a fallback of its own was.
@@ -103,11 +103,36 @@ def _still_file(scene_id: str) -> Path:
     return stills_dir() / f"{scene_id}.json"
 
 
+#: A still untouched for this long [s] is removed (by the next kernel that keeps one): its notebook was saved
+#: long ago.  A still outlives its kernel, so that a notebook saved after its kernel stopped keeps the pose.
+STILL_MAX_AGE_S = 7 * 24 * 3600
+_PRUNED: list[bool] = []
+
+
+def prune_stills() -> int:
+    """Remove the stills untouched for :data:`STILL_MAX_AGE_S`; returns how many."""
+    import time
+
+    old, count = time.time() - STILL_MAX_AGE_S, 0
+    for path in stills_dir().glob("*.json"):
+        try:
+            if path.stat().st_mtime < old:
+                path.unlink()
+                count += 1
+        except OSError:
+            pass
+    return count
+
+
 def record_still(scene_id: str, spec: dict) -> Path:
     """Keep ``spec`` (:func:`course_lib.viz.snapshot.still_spec`) as the still of viewer ``scene_id``; written
-    whole or not at all (a save reading it meanwhile sees the old one)."""
+    whole or not at all (a save reading it meanwhile sees the old one).  The first one a process writes also
+    removes the stills older than :data:`STILL_MAX_AGE_S`."""
     path = _still_file(scene_id)
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if not _PRUNED:
+        _PRUNED.append(True)
+        prune_stills()
     tmp = path.with_name(f".{path.name}.{os.getpid()}")
     tmp.write_text(json.dumps(spec), encoding="utf-8")
     os.replace(tmp, path)
