@@ -6,8 +6,9 @@ browser download is never used).  On a copy of notebook 01 in a temporary folder
 1. Run All; the PUMA 600 and IRB 140 viewers connect (their live page replaces the snapshot)
    and their screenshots show different arms;
 2. dragging a joint slider changes its own viewer and leaves the IRB 140's as it was;
-3. save, shut the kernel down, reload: every viewer output shows its snapshot image, no
-   output says "Error displaying widget", and the saved file holds no viewer server's token;
+3. save, shut the kernel down, reload: every viewer output shows its snapshot image, the dragged
+   viewer's at the pose the slider left it in, no output says "Error displaying widget", and the
+   saved file holds no viewer server's token;
 4. once more with the viewer reached only through the notebook server's proxy path
    (``/proxy/<port>/<token>/scene/<id>/``, jupyter-server-proxy), as on a JupyterHub: page and
    websocket; the same path without the token is refused; the run's playback controls play it
@@ -18,6 +19,7 @@ Without Chromium or Playwright the test skips with a message; in CI (``CI=true``
 """
 from __future__ import annotations
 
+import base64
 import json
 import os
 import re
@@ -198,9 +200,34 @@ def lab_folder(tmp_path):
     return tmp_path
 
 
+def _assert_saved_at_the_dragged_pose(text: str, scene: str, run_snapshot: str, runtime: Path, readout: str) -> None:
+    """The saved snapshots of the dragged viewer are the picture of the pose its still holds, which is the
+    notebook's q_son with joint 1 at the dragged slider's readout, and not the snapshot of the cell's run."""
+    from course_lib import kinematics, load_robot
+    from course_lib.viz.snapshot import png_from_spec
+
+    pattern = re.compile(rf'data-scene=\\"{re.escape(scene)}\\"[^>]*><img alt=\\"[^"\\]*\\" '
+                         r'src=\\"data:image/png;base64,([A-Za-z0-9+/=]+)')
+    saved = set(pattern.findall(text))
+    spec = json.loads((runtime / "course-lib-stills" / f"{scene}.json").read_text())
+    # the drag moved joint 1 to its readout (3 decimals): frame 1 is turned by q1 about z0
+    q1 = float(readout.replace("\u2212", "-"))
+    frame1 = np.array(spec["frames_T"])[1]
+    assert abs(np.arctan2(frame1[1, 0], frame1[0, 0]) - q1) < 1e-3, (frame1, q1)
+    # the other joints are at the notebook's q_son (the last cell on the panel is panel.set_q(q_son)), which the
+    # browser's sliders put on their 1-degree grid as they draw: each within half a degree of it
+    q = np.array([q1, -0.5, 0.7, 0.3, 1.0, -0.4])
+    np.testing.assert_allclose(spec["frames_T"], kinematics.link_frames(load_robot("puma600"), q), atol=0.03)
+    expected = base64.b64encode(png_from_spec(spec)).decode("ascii")
+    print(f"saved snapshots of the dragged viewer: {len(saved)} distinct; joint 1 at {q[0]} rad")
+    assert saved == {expected}, "the saved snapshot is not the picture of the dragged pose"
+    assert run_snapshot.split("base64,", 1)[1] != expected, "the cell's own snapshot already showed the dragged pose"
+
+
 def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_folder):
     p, exe = playwright_api
-    lab = Lab(lab_folder, {"COURSE_LIB_VIEWER_PROXY": "direct"})
+    runtime = lab_folder / ".runtime"        # the server's and its kernels': where the viewers keep their stills
+    lab = Lab(lab_folder, {"COURSE_LIB_VIEWER_PROXY": "direct", "JUPYTER_RUNTIME_DIR": str(runtime)})
     browser = _browser(p, exe)
     try:
         page = browser.new_page(viewport={"width": 1400, "height": 1000})
@@ -222,6 +249,8 @@ def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_fo
         panel_view = _viewer(page, "puma", 1)
         panel_view.scroll_into_view_if_needed()
         before = _settled_shot(panel_view)
+        scene = panel_view.get_attribute("data-scene")
+        run_snapshot = panel_view.locator("img").get_attribute("src")
         irb_before = b
         handle = page.locator(".widget-slider .noUi-handle").first
         handle.scroll_into_view_if_needed()
@@ -251,6 +280,8 @@ def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_fo
         tokens = {m[1] for m in re.finditer(r"127\.0\.0\.1:\d+/([A-Za-z0-9_-]{43})/scene/", page.content())}
         assert tokens and not any(t in text for t in tokens), "the saved notebook holds a viewer server's token"
         assert "application/vnd.jupyter.widget-view+json" not in text and '"widgets"' not in json.loads(text)["metadata"]
+        _assert_saved_at_the_dragged_pose(text, scene, run_snapshot, runtime,
+                                          page.locator(".widget-slider .widget-readout").first.inner_text())
         lab.shut_kernels_down()
         page.reload()
         page.wait_for_function("() => document.querySelectorAll('.jp-Notebook .jp-Cell').length > 10",
