@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import json
 import os
 import re
 import shutil
@@ -303,7 +304,7 @@ def test_animation_frames_follow_the_result():
     anim = _decode(_node(viewer, "/").animation)   # the exported page's own player
     assert anim["type"] == "set_animation" and anim["options"]["play"] is True
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
-    assert set(clips) == {f"/meshcat/robot/frame{k}" for k in range(1, robot.n + 1)}
+    assert set(clips) == {f"/meshcat/robot/frame{k}" for k in range(1, robot.n + 1)} | set(CAMERA_CLIPS)
     clip = clips["/meshcat/robot/frame6"]
     assert clip["fps"] == pytest.approx(30.0)
     pos = {tr["name"]: tr for tr in clip["tracks"]}[".position"]["keys"]
@@ -324,6 +325,70 @@ def test_animation_frames_follow_the_result():
     np.testing.assert_allclose(viewer.frames_T[6, :3, 3], pos[30]["value"], atol=1e-12)
     controls.speed.value = 4.0
     assert controls.play.interval / controls.play.step == pytest.approx(1000 / 30 / 4, rel=0.05)  # ms per frame
+
+
+#: The clips of an exported animation that move its camera (Viewer.set_camera's three nodes).
+CAMERA_CLIPS = ("/meshcat/robot", "/Grid", "/Cameras/default/rotated/<object>")
+
+
+def _held(keys, frame):
+    """A track's value at ``frame``: its last key at or before it (the camera's moves are held between keys)."""
+    return [k["value"] for k in keys if k["time"] <= frame][-1]
+
+
+def test_the_camera_follows_the_arm_moved_by_sliders():
+    """Sliders take the arm to the ends of its joint ranges: after every move it is wholly in view, and spans at
+    least half of the view's height or width unless the camera was just framed on that very pose (an arm
+    pointing at the camera may look shorter even then); the camera stays put while a small move keeps it so."""
+    from course_lib.viz.geometry import camera_view, view_fill
+    from course_lib.widgets import JointSliders
+
+    for name in ("puma600", "irb140", "so101"):
+        robot = load_robot(name)
+        viewer = viz.Viewer(robot, live=False)
+        panel = JointSliders(robot, viewer=viewer, scene=False)
+        rng = np.random.default_rng(26)
+        extremes = [[s.min if rng.random() < 0.5 else s.max for s in panel.sliders] for _ in range(6)]
+        moved = 0
+        for pose in extremes:
+            before = viewer.camera
+            for slider, value in zip(panel.sliders, pose):       # one joint at a time, as a student drags
+                slider.value = float(value)
+                height, width, inside = view_fill(robot, viewer.frames_T, viewer.camera, viewer._items)
+                assert inside, (name, viewer.q.tolist(), height, width)
+                if max(height, width) < 0.5:
+                    best = camera_view(robot, viewer.frames_T, items=viewer._items)
+                    np.testing.assert_allclose(np.r_[viewer.camera], np.r_[best], atol=1e-12,
+                                               err_msg=f"{name}: the arm is small in an old view")
+            moved += viewer.camera is not before
+        assert moved, f"{name}: the camera never moved for poses at the ends of the joint ranges"
+        still = viewer.camera
+        panel.sliders[0].value = panel.sliders[0].value - 0.02        # a small move: the camera stays
+        assert viewer.camera is still
+        np.testing.assert_allclose(_transform(viewer, f"/meshcat/{viewer.name}")[:3, 3], -still[0], atol=1e-12)
+
+
+def test_the_exported_animation_moves_its_camera_with_the_arm():
+    """A run that turns every joint by several radians: the exported page's camera keys keep the arm wholly in
+    view at every frame, and the live controls' camera agrees with them."""
+    from course_lib.viz.geometry import view_fill
+
+    robot = load_robot("puma600")
+    t = np.linspace(0.0, 4.0, 201)
+    run = SimpleNamespace(t=t, q=np.outer(t, [1.5, 0.8, -0.9, 1.0, 1.2, 2.0]))
+    viewer = viz.Viewer(robot, live=False, name="robot")
+    frames = viewer.animate(run, fps=10)
+    clips = {a["path"]: a["clip"] for a in _decode(_node(viewer, "/").animation)["animations"]}
+    keys = {path: {tr["name"]: tr["keys"] for tr in clips[path]["tracks"]} for path in CAMERA_CLIPS}
+    assert len(keys["/Grid"][".position"]) > 2, "the camera never moved during a run that leaves the first view"
+    T = kinematics.link_frames(robot, viewer.playback.q)
+    for f in range(frames):
+        target = -np.array(_held(keys["/meshcat/robot"][".position"], f))
+        np.testing.assert_allclose(_held(keys["/Grid"][".position"], f), -target, atol=1e-12)
+        x, z, minus_y = _held(keys["/Cameras/default/rotated/<object>"][".position"], f)
+        height, width, inside = view_fill(robot, T[f], (target, np.array([x, -minus_y, z])), viewer._items)
+        assert inside and max(height, width) >= 0.5, (f, height, width)
+        np.testing.assert_allclose(viewer.run_cameras[f][0], target, atol=1e-12)
 
 
 class _PlayingBrowser:
@@ -912,7 +977,7 @@ def test_snapshot_draws_the_tool_where_the_camera_sees_it(name):
     tool = viz.gravity_up_rotation(robot) @ kinematics.forward_kinematics(robot, q)[:3, 3]
     (x, y), = project(tool[None, :], *viewer.camera)[0]
     col, row = int(round(320 + 200 * x)), int(round(200 - 200 * y))
-    patch = rgb[row - 2:row + 3, col - 2:col + 3].reshape(-1, 3)
+    patch = rgb[row - 4:row + 5, col - 4:col + 5].reshape(-1, 3)   # within the sphere (8 px), which a link may half cover
     red = np.array([0xD6, 0x27, 0x28]) / 255
     assert np.min(np.linalg.norm(patch - red, axis=1)) < 0.1, f"no tool red at pixel ({col}, {row})"
 
@@ -930,6 +995,25 @@ def test_camera_frames_the_arm():
         height = np.ptp(xy[:, 1]) / 2            # fraction of the view's height
         assert 0.5 <= height <= 1.0 and np.all(np.abs(xy[:, 1]) <= 1.0), (name, height)
         assert np.all(np.abs(xy[:, 0]) <= 1.6), name
+
+
+
+#: The poses the notebooks' viewers open at, besides q = 0: 01's q_son (PUMA) and stretched IRB 140, 05's q_des,
+#: 07's READY (with its payload), 09's SO-101 reference pose (jaw locked in the notebook; here at 0).
+NOTEBOOK_POSES = [("puma600", [0.1, -0.5, 0.7, 0.3, 1.0, -0.4], None),
+                  ("irb140", [0.0, np.pi / 2, -np.pi / 2, 0.0, 0.0, 0.0], None),
+                  ("puma600", [0.0, -np.pi / 2, 0.0, 0.0, np.pi / 2, 0.0], (1.0, None)),
+                  ("so101", [-0.5, -0.9, 0.9, 0.9, 0.4, 0.0], None)]
+
+
+@pytest.mark.parametrize("name, q, payload", NOTEBOOK_POSES)
+def test_the_notebooks_viewers_open_with_the_arm_over_half_the_view(name, q, payload):
+    from course_lib.viz.geometry import view_fill
+
+    robot = load_robot(name)
+    viewer = viz.Viewer(robot, live=False, q=q, payload=payload)
+    height, width, inside = view_fill(robot, viewer.frames_T, viewer.camera, viewer._items)
+    assert inside and height >= 0.5, (name, height, width)
 
 
 def test_live_output_keeps_a_snapshot_and_hides_the_page_until_it_connects(server_env):
@@ -951,8 +1035,6 @@ def test_live_output_keeps_a_snapshot_and_hides_the_page_until_it_connects(serve
 def test_a_saved_notebook_keeps_the_snapshot_and_never_the_token(server_env):
     """The pre-save hook writes a live viewer's output as its snapshot: the page's URL (with the server's
     token) stays in the browser's open notebook only."""
-    import json
-
     from course_lib.viz.saving import pre_save_hook
 
     viewer = viz.Viewer(load_robot("puma600"), live=True, name="puma")
@@ -970,3 +1052,121 @@ def test_a_saved_notebook_keeps_the_snapshot_and_never_the_token(server_env):
     assert first == second                                          # a string or nbformat's list of lines
     assert "<iframe" not in first and 'src="data:image/png;base64,' in first and "run the cell to make it live" in first
     assert other == "<iframe src='x'></iframe>"                    # not a viewer's: left alone
+
+
+def _snapshots(page: str) -> list:
+    return [_png_rgb(base64.b64decode(b)) for b in re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)]
+
+
+def test_a_saved_notebook_shows_the_pose_the_sliders_dragged_to(monkeypatch, tmp_path):
+    """The cell shows the viewer at one pose, the sliders then move it: the pre-save hook writes the viewer's output
+    and the panel's fallback with the snapshot of the dragged pose (the same picture the viewer draws of it), not
+    the pose of the cell's run; a closed viewer leaves no still behind."""
+    from course_lib.viz.saving import pre_save_hook, stills_dir
+    from course_lib.widgets import JointSliders
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    monkeypatch.chdir(tmp_path)               # a static viewer's panel rewrites viewer_puma.html here
+    robot = load_robot("puma600")
+    q_run, q_drag = np.zeros(6), np.radians([60.0, -40.0, 50.0, 0.0, 45.0, 0.0])
+    viewer = viz.Viewer(robot, live=False, q=q_run, name="puma")
+    viewer.keep_stills = True                 # as in a Jupyter kernel
+    shown = viewer.html()                     # what the viewer's cell shows
+    panel = JointSliders(robot, viewer=viewer, q=q_run)
+    bundle = panel._repr_mimebundle_()
+    at_run = viewer.snapshot_png(size=(672, 420))
+    for slider, value in zip(panel.sliders, q_drag):     # the student's drags, one joint at a time
+        slider.value = float(value)
+    np.testing.assert_allclose(viewer.q, q_drag, atol=np.pi / 360)
+    dragged = _png_rgb(viewer.snapshot_png(size=(672, 420)))
+    nb = {"metadata": {}, "cells": [
+        {"cell_type": "code", "outputs": [{"output_type": "display_data", "metadata": {},
+                                           "data": {"text/html": shown, "text/plain": "<HTML>"}}]},
+        {"cell_type": "code", "outputs": [{"output_type": "display_data", "metadata": {}, "data": bundle}]}]}
+    pre_save_hook({"type": "notebook", "content": nb})
+    saved = [nb["cells"][0]["outputs"][0]["data"]["text/html"], nb["cells"][1]["outputs"][0]["data"]["text/html"]]
+    for label, page in zip(("the viewer's output", "the sliders' fallback"), saved):
+        (png,) = _snapshots(page)
+        assert png.shape == dragged.shape, label
+        assert np.abs(png - dragged).max() < 1e-6, f"{label}: the saved snapshot is not the dragged pose"
+        assert np.mean(np.abs(png - _png_rgb(at_run)) > 0.1) > 0.01, f"{label}: the saved snapshot is the run's pose"
+    assert [p.name for p in stills_dir().iterdir()] == [f"{viewer.scene_id}.json"], list(stills_dir().iterdir())
+    viewer.close()
+    assert not list(stills_dir().iterdir()), "a closed viewer left its still behind"
+
+
+def test_a_broken_still_keeps_the_old_snapshot_and_says_why(monkeypatch, tmp_path, caplog):
+    from course_lib.viz.saving import refresh_snapshots, stills_dir
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    viewer = viz.Viewer(load_robot("planar_2r"), live=False, name="arm")
+    viewer.keep_stills = True
+    page = viewer.html()
+    still = stills_dir() / f"{viewer.scene_id}.json"
+    spec = json.loads(still.read_text())
+    spec["frames_T"] = [[1.0, 2.0]]
+    still.write_text(json.dumps(spec))
+    nb = {"cells": [{"cell_type": "code", "outputs": [{"output_type": "display_data", "data": {"text/html": page}}]}]}
+    assert refresh_snapshots(nb) == 0 and nb["cells"][0]["outputs"][0]["data"]["text/html"] == page
+    assert str(still) in caplog.text and "'frames_T'" in caplog.text and "shape (1, 2)" in caplog.text
+
+
+@pytest.mark.slow
+def test_in_a_kernel_the_saved_snapshot_follows_the_browsers_drags(monkeypatch, tmp_path):
+    """A real kernel: a cell shows a live viewer, the next its sliders; the browser's drags arrive as the widget
+    messages JupyterLab sends; the notebook server's pre-save hook (here, on the outputs the kernel sent) then
+    writes the snapshot of the pose dragged to, the very picture the kernel's viewer draws of it."""
+    jupyter_client = pytest.importorskip("jupyter_client")
+    from course_lib.viz.saving import pre_save_hook
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))     # the kernel's and the server's, shared
+    km, kc = jupyter_client.manager.start_new_kernel(kernel_name="python3")
+    outputs, printed = [], []
+
+    def run(code):
+        def hook(msg):
+            if msg["msg_type"] in ("display_data", "execute_result"):
+                outputs.append({"output_type": msg["msg_type"], "metadata": {}, "data": msg["content"]["data"]})
+            elif msg["msg_type"] == "stream" and msg["content"]["name"] == "stdout":
+                printed.append(msg["content"]["text"])
+        reply = kc.execute_interactive(code, timeout=120, output_hook=hook)
+        assert reply["content"]["status"] == "ok", reply["content"]
+
+    try:
+        run("from course_lib import load_robot, viz\nfrom course_lib.widgets import JointSliders\n"
+            "robot = load_robot('puma600')\nviewer = viz.Viewer(robot, name='puma')\nviewer.display()")
+        run("panel = JointSliders(robot, viewer=viewer)\npanel")
+        run("print(' '.join(s.model_id for s in panel.sliders))")
+        sliders = printed.pop().split()
+        q_drag = np.round(np.radians([60.0, -40.0, 50.0, 0.0, 45.0, 0.0]) / (np.pi / 180)) * (np.pi / 180)
+        for model_id, value in zip(sliders, q_drag):             # what the browser sends for a drag
+            msg = kc.session.msg("comm_msg", {"comm_id": model_id, "data": {
+                "method": "update", "state": {"value": float(value)}, "buffer_paths": []}})
+            kc.shell_channel.send(msg)
+        run("import numpy as np, base64\n"
+            f"assert np.allclose(viewer.q, {q_drag.tolist()}), viewer.q\n"
+            "print(base64.b64encode(viewer.snapshot_png(size=(672, 420))).decode())")
+        dragged = _png_rgb(base64.b64decode(printed.pop()))
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
+    pages = [o["data"]["text/html"] for o in outputs if "course-lib-viewer" in o["data"].get("text/html", "")]
+    assert len(pages) == 2, [sorted(o["data"]) for o in outputs]    # the viewer's output and the panel's fallback
+    before = [_snapshots(p)[0] for p in pages]
+    nb = {"metadata": {}, "cells": [{"cell_type": "code", "outputs": outputs}]}
+    pre_save_hook({"type": "notebook", "content": nb})
+    after = [_snapshots(o["data"]["text/html"])[0] for o in outputs if "course-lib-viewer" in o["data"].get("text/html", "")]
+    for old, new in zip(before, after):
+        assert np.abs(new - dragged).max() < 1e-6, "the saved snapshot is not the pose dragged to"
+        assert np.mean(np.abs(old - dragged) > 0.1) > 0.01, "the cell's own snapshot already showed the dragged pose"
+
+
+def test_stills_a_week_old_are_pruned_and_newer_ones_kept(monkeypatch, tmp_path):
+    from course_lib.viz.saving import STILL_MAX_AGE_S, prune_stills, record_still, stills_dir
+
+    monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path))
+    old, new = record_still("old-1", {}), record_still("new-1", {})
+    stamp = time.time() - STILL_MAX_AGE_S - 60
+    os.utime(old, (stamp, stamp))
+    assert prune_stills() == 1 and sorted(p.name for p in stills_dir().iterdir()) == ["new-1.json"]
+    assert oct(stills_dir().stat().st_mode & 0o777) == "0o700"
