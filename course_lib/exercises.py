@@ -13,12 +13,14 @@ An exercise (the full format is in ``docs/exercises.md``) is
   the instructor's notebook: they call :func:`check` with ``part="hidden"`` on inputs drawn from
   :func:`hidden_rng`, a generator the grader seeds per student.
 
-The self-check never sees the expected value.  The key holds a slow salted hash of the expected value
-rounded to the tolerance (with each entry's rounding cell centred on the expected entry), the expected
-shape and the binary exponent of each entry; :func:`check` rounds the student's answer the same way and
-compares hashes.  So the check can say "correct" or "not yet", and what is wrong with the shape, but it
-cannot print the expected value, and the cell shows no code computing it.  (What a key still gives
-away, a scalar's binary exponent, and what brute force on a scalar key costs, is in docs/grading.md.)
+The self-check never sees the expected value.  The key holds the expected shape, one bit per entry and a
+slow salted hash of the expected entries' cells on one grid for every answer (``course_lib.answer_grid``:
+a transform in which a cell is about four tolerances wide at any magnitude); :func:`check` finds the
+student's cells the same way and compares hashes, and the grader compares by the same rule.  So the check
+can say "correct" or "not yet", and what is wrong with the shape, but it cannot print the expected value,
+the key tells nothing of its magnitude, and the cell shows no code computing it.  A predict exercise's
+check records the prediction and judges nothing.  (What a key reveals, and what brute force on it costs,
+is in docs/exercises.md.)
 
 When the grader runs a notebook it sets ``COURSE_LIB_GRADING=1`` in the kernel; :func:`check` then
 compares nothing and prints nothing: it hands the answer over as data (a display message of type
@@ -51,6 +53,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .answer_grid import cells as _grid_cells, grid_bits as _grid_bits
+
 __all__ = [
     "EXERCISE_ID_RE",
     "HANDOVER_MIME",
@@ -63,6 +67,10 @@ __all__ = [
     "encode_answer",
     "hidden_rng",
     "make_key",
+    "PREDICTION_RECORDED",
+    "STORED_PREDICTION",
+    "stored_check_output",
+    "read_key",
     "parse_exercise",
     "parse_header",
     "resolve_name",
@@ -102,7 +110,12 @@ NOT_ATTEMPTED = "not attempted yet"
 #: unsolved exercise still fails there).  The release puts it on every exercise and check cell.
 RUN_PAST_TAG = "raises-exception"
 
-_KEY_PREFIX = "ck2:"
+#: What the check of a predict exercise prints: it records the prediction and judges nothing (the grader does).
+PREDICTION_RECORDED = "{id}: prediction recorded: {value}; the cells below show what happens"
+#: The prediction as a check cell's stored output shows it (nbval_sanitize.cfg reads any recorded value so).
+STORED_PREDICTION = "<your prediction>"
+
+_KEY_PREFIX = "ck3:"
 _KEY_ITERATIONS = 600_000
 
 
@@ -345,37 +358,21 @@ def _numeric_of(exercise_id: str, value):
     return None, enc["t"]
 
 
-def _steps(exponents: np.ndarray, rtol: float, atol: float) -> np.ndarray:
-    """Grid steps: atol + rtol 2**e, e the binary exponent of the expected entry (so never wider than the
-    tolerance, and revealing only the exponent); never narrower than float64 resolves reliably there."""
-    scale = np.where(exponents > -1075, np.exp2(exponents.astype(float)), 0.0)
-    steps = atol + rtol * scale
-    return np.maximum(steps, np.where(steps > 0, 1e-12 * scale, 0.0))
-
-
-def _cells(values: np.ndarray, steps: np.ndarray, grids) -> list:
-    """Each entry's cell on its grid: grid 0 has cells [k s, (k+1) s), grid 1 is shifted by s/2."""
-    out = []
-    for v, s, g in zip(values.ravel(), steps.ravel(), grids):
-        if s == 0.0:
-            out.append(repr(float(v) + 0.0))
-        else:
-            out.append(str(math.floor(float(v) / s - 0.5 * int(g))))
-    return out
-
-
 def _digest(exercise_id: str, kind: str, shape, cells) -> str:
     payload = json.dumps([kind, list(shape), cells], separators=(",", ":")).encode()
     return hashlib.pbkdf2_hmac("sha256", payload, f"course_lib-key:{exercise_id}".encode(), _KEY_ITERATIONS)[:16].hex()
 
 
-def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e-12) -> str:
+def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e-12, predict: bool = False) -> str:
     """The key of an expected answer, for :func:`check`; made by the course's key update from a trusted run.
 
-    Each entry x is placed on one of two fixed grids of step s = atol + rtol 2**e (e its binary
-    exponent), the one on which x lies at least s/4 from a cell boundary; the key holds the shape, the
-    exponents, that one bit per entry, and a slow salted hash of the cells.  An answer within s/4 of x
-    in every entry always matches; one that matches is within s (so within the tolerance) of x.
+    Every entry x goes through one transform for every answer, y = sign(x) log1p(|x| / c) / h with
+    c = atol / rtol and h about 4.2 rtol, and is placed on one of two grids of unit cells in y (offset by
+    half a cell): the one on which y lies at least a quarter cell from a boundary.  The key holds the
+    shape, that one bit per entry, the tolerances and a slow salted hash of the cells: nothing that depends
+    on the magnitude of the answer.  A yes/no answer is a hash of the answer; ``predict=True`` (an exercise
+    of kind predict) keeps only the kind and shape of the answer, since that check records the prediction
+    without judging it.
 
     Examples
     --------
@@ -386,30 +383,49 @@ def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e
     values, kind = _numeric_of(exercise_id, expected)
     if values is None:
         raise TypeError(f"make_key({exercise_id!r}): the expected value is not a number, array, yes/no or sympy object")
-    meta = {"k": kind, "r": float(rtol), "a": float(atol)}
-    if kind == "bool":
-        meta["h"] = _digest(exercise_id, kind, [], [bool(values)])
+    if predict:
+        meta = {"k": "predict", "t": kind}
+        if kind != "bool":
+            meta["s"] = list(np.shape(values))
+    elif kind == "bool":
+        meta = {"k": kind, "h": _digest(exercise_id, kind, [], [bool(values)])}
     else:
         if not np.all(np.isfinite(values)):
             raise ValueError(f"make_key({exercise_id!r}): the expected value is not finite")
-        expo = np.where(values != 0, np.floor(np.log2(np.abs(np.where(values != 0, values, 1.0)))), -2000)
-        steps = _steps(expo, rtol, atol)
-        pos = np.where(steps > 0, np.mod(values / np.where(steps > 0, steps, 1.0), 1.0), 0.5)
-        grids = ["0" if 0.25 <= p < 0.75 else "1" for p in pos.ravel()]
-        meta.update(s=list(values.shape), e=[int(max(e, -32768)) for e in expo.ravel()], g="".join(grids))
-        meta["h"] = _digest(exercise_id, kind, values.shape, _cells(values, steps, grids))
+        bits = _grid_bits(values, rtol, atol)
+        meta = {"k": kind, "r": float(rtol), "a": float(atol), "s": list(values.shape), "g": bits,
+                "h": _digest(exercise_id, kind, values.shape, _grid_cells(values, rtol, atol, bits))}
     packed = json.dumps(meta, separators=(",", ":")).encode()
     return _KEY_PREFIX + base64.urlsafe_b64encode(packed).decode().rstrip("=")
 
 
-def _read_key(exercise_id: str, key: str) -> dict:
+def read_key(exercise_id: str, key: str) -> dict:
+    """The fields of a key (:func:`make_key`); a key of an older format is a ValueError saying to download
+    the notebook again, any other malformed key a ValueError saying so."""
+    if isinstance(key, str) and re.fullmatch(r"ck\d+:.*", key, re.S) and not key.startswith(_KEY_PREFIX):
+        raise ValueError(
+            f"Exercise {exercise_id}: this check cell's key ({key.split(':', 1)[0]}) is of an older format than "
+            f"this course_lib reads ({_KEY_PREFIX[:-1]}), so the cell cannot check your answer. Download the "
+            "current version of this notebook and copy your answers into it (the grader does not use the key: "
+            "your grade is not affected)")
     if not isinstance(key, str) or not key.startswith(_KEY_PREFIX):
         raise ValueError(f"check({exercise_id!r}): malformed key (a notebook bug: rerun the key update)")
     raw = key[len(_KEY_PREFIX):]
     try:
-        return json.loads(base64.urlsafe_b64decode(raw + "=" * (-len(raw) % 4)))
+        meta = json.loads(base64.urlsafe_b64decode(raw + "=" * (-len(raw) % 4)))
     except (ValueError, struct.error) as err:
         raise ValueError(f"check({exercise_id!r}): malformed key: {err}") from None
+    if not isinstance(meta, dict) or meta.get("k") not in ("array", "bool", "sympy", "predict"):
+        raise ValueError(f"check({exercise_id!r}): malformed key: no known kind")
+    return meta
+
+
+def stored_check_output(exercise_id: str, kind: str) -> str:
+    """The line a check cell keeps as its stored output (nbval compares the fresh one with it): ``<id>: correct``,
+    or for a predict exercise the recorded-prediction line with :data:`STORED_PREDICTION` for the value."""
+    if kind == "predict":
+        return PREDICTION_RECORDED.format(id=exercise_id, value=STORED_PREDICTION) + "\n"
+    return f"{exercise_id}: correct\n"
 
 
 def _fail(exercise_id: str, what: str, hint: str) -> None:
@@ -419,19 +435,32 @@ def _fail(exercise_id: str, what: str, hint: str) -> None:
     raise AssertionError(message)
 
 
-def _self_check(exercise_id: str, answer, key: str, hint: str) -> None:
-    meta = _read_key(exercise_id, key)
+def _shown(values, kind: str) -> str:
+    """A recorded prediction as the student gave it (short)."""
+    if kind == "bool":
+        return str(bool(values))
+    if np.ndim(values) == 0:
+        v = float(values)
+        return str(int(v)) if v.is_integer() and abs(v) < 2**53 else _num(v)
+    return np.array2string(np.asarray(values), precision=6, threshold=20)
+
+
+def _self_check(exercise_id: str, answer, key: str, hint: str) -> str:
+    """Compare ``answer`` with ``key``: the line to print, or AssertionError saying what is wrong."""
+    meta = read_key(exercise_id, key)
     if answer is None:
         _fail(exercise_id, f"{NOT_ATTEMPTED}: no answer (got None). Did the exercise cell run and assign the "
                            "variable?", hint)
-    kind = meta["k"]
+    kind = meta["k"] if meta["k"] != "predict" else meta.get("t")
     values, got_kind = _numeric_of(exercise_id, answer)
     if kind == "bool":
         if got_kind != "bool":
             _fail(exercise_id, f"the answer must be True or False, got {type(answer).__name__}.", hint)
+        if meta["k"] == "predict":
+            return PREDICTION_RECORDED.format(id=exercise_id, value=_shown(values, kind))
         if _digest(exercise_id, kind, [], [bool(values)]) != meta["h"]:
             _fail(exercise_id, "not correct.", hint)
-        return
+        return f"{exercise_id}: correct"
     if values is None:
         what = {"sympy": "a sympy expression that does not evaluate to real numbers",
                 "none": "None"}.get(got_kind, f"{type(answer).__name__}, which cannot be read as numbers")
@@ -450,10 +479,11 @@ def _self_check(exercise_id: str, answer, key: str, hint: str) -> None:
         index = tuple(int(i) for i in np.argwhere(bad)[0])
         where = f" at index {index}" if values.ndim else ""
         _fail(exercise_id, f"the answer is not finite (nan or inf){where}.", hint)
-    expo = np.array(meta["e"], dtype=float).reshape(shape)
-    steps = _steps(expo, meta["r"], meta["a"])
-    if _digest(exercise_id, kind, shape, _cells(values, steps, meta["g"])) != meta["h"]:
+    if meta["k"] == "predict":
+        return PREDICTION_RECORDED.format(id=exercise_id, value=_shown(values, kind))
+    if _digest(exercise_id, kind, shape, _grid_cells(values, meta["r"], meta["a"], meta["g"])) != meta["h"]:
         _fail(exercise_id, "not correct yet (the shape is right, the value is not).", hint)
+    return f"{exercise_id}: correct"
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -494,8 +524,9 @@ def check(exercise_id: str, answer, *, key: str | None = None, hint: str = "", r
     hint : str
         Appended to every failure message: where to look (the equation, the section), never the code.
     rtol, atol : float
-        Tolerances, as in :func:`numpy.isclose` (the grader compares with exactly these; the self-check
-        rounds to a grid at most as wide, so it may at the very edge say "not yet" where the grader passes).
+        Tolerances: an answer within ``atol + rtol |expected|`` in every entry passes, one more than about
+        3.2 times that away fails, and between the two the self-check and the grader, which compare by one
+        rule (``course_lib.answer_grid``), give the same verdict.
     part : str
         ``"visible"`` (the check cell) or ``"hidden"`` (an instructor-only hidden check: no key, nothing
         printed outside grading).
@@ -519,8 +550,7 @@ def check(exercise_id: str, answer, *, key: str | None = None, hint: str = "", r
         return
     if key is None:
         raise ValueError(f"check({exercise_id!r}): no key (a notebook bug: run the course's key update)")
-    _self_check(exercise_id, answer, key, hint)
-    print(f"{exercise_id}: correct")
+    print(_self_check(exercise_id, answer, key, hint))
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from course_lib.exercises import EXERCISE_ID_RE, parse_exercise, strip_solution
+from course_lib.exercises import EXERCISE_ID_RE, parse_exercise, stored_check_output, strip_solution
 
 nbformat = pytest.importorskip("nbformat")
 
@@ -115,6 +115,14 @@ def test_file_name(path):
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
 def test_no_outputs_except_check_lines(path):
     _, nb = _read(path)
+    kinds = {}
+    for cell in nb.cells:
+        if cell.cell_type == "code" and "exercise" in cell.metadata.get("tags", []):
+            try:
+                exercise = parse_exercise(_source(cell))
+            except ValueError:
+                continue                        # reported by test_exercise_format
+            kinds[exercise.id] = exercise.kind
     for index, cell in enumerate(nb.cells):
         if cell.cell_type != "code":
             continue
@@ -132,7 +140,8 @@ def test_no_outputs_except_check_lines(path):
             assert output.output_type == "stream", f"{where}: check cells may keep stream outputs only"
         text = "".join(o.text for o in cell.outputs)
         marker = re.fullmatch(r"# CHECK (\S+)", _lines(cell)[1].rstrip()) if len(_lines(cell)) > 1 else None
-        expected = f"{marker[1]}: correct\n" if marker else "<id>: correct\n after a '# CHECK <id>' line"
+        expected = (stored_check_output(marker[1], kinds.get(marker[1], "compute")) if marker
+                    else "<id>: correct\n after a '# CHECK <id>' line")
         assert text == expected, f"{where}: stored output {text!r}, expected {expected!r}"
 
 
@@ -182,7 +191,7 @@ def test_exercise_format(path):
         assert re.search(rf"\bcheck\(\s*\"{exercise.id}\"", check_src), (
             f"{where}: the check cell must call check(\"{exercise.id}\", answer, key=...)"
         )
-        assert re.search(r'key="ck2:[A-Za-z0-9_\-]+"', check_src), (
+        assert re.search(r'key="ck3:[A-Za-z0-9_\-]+"', check_src), (
             f"{where}: the check cell needs its key: run `python -m course_lib regenerate keys`"
         )
         assert "reveal=True" not in check_src and "course_lib." not in check_src, (

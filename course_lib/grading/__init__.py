@@ -211,7 +211,8 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
             kind, value = decode(payload["answer"])
             if kind not in ("array", "bool", "sympy"):
                 raise GradingSetupError(f"{path.name}: {rc.exercise}: the reference answer is {kind}, not a value")
-            key = make_key(rc.exercise, value, rtol=payload["rtol"], atol=payload["atol"])
+            key = make_key(rc.exercise, value, rtol=payload["rtol"], atol=payload["atol"],
+                           predict=ref.exercises[rc.exercise].kind == "predict")
             src_text = rc.source
             matches = _KEY_ARG_RE.findall(src_text)
             if len(matches) != 1:

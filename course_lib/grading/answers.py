@@ -25,6 +25,17 @@ import weakref
 
 import numpy as np
 
+try:
+    from ..answer_grid import match_entries
+except ImportError:    # run as the comparison worker (python -I answers.py): the grid module beside the package
+    import importlib.util as _util
+
+    _spec = _util.spec_from_file_location(
+        "course_lib_answer_grid", os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "answer_grid.py"))
+    _grid = _util.module_from_spec(_spec)
+    _spec.loader.exec_module(_grid)
+    match_entries = _grid.match_entries
+
 __all__ = ["AnswerError", "ComparisonLimitError", "decode", "parse_sympy", "compare", "Comparer"]
 
 _MAX_SREPR = 200_000
@@ -283,7 +294,8 @@ def _compare_sympy(exercise_id, ref, got, rtol, atol, secret: str) -> tuple[bool
             return False, "the answer cannot be evaluated at the test points"
         if not np.all(np.isfinite(a)):
             return False, "the answer is not finite at a test point"
-        if not np.all(np.abs(a - b) <= atol + rtol * np.abs(b)):
+        if not (np.all(match_entries(b.real, a.real, rtol=rtol, atol=atol))
+                and np.all(np.abs(a.imag - b.imag) <= atol + rtol * np.abs(b))):
             return False, "not equal to the expected expression (compared at hidden random points)"
     return True, ""
 
@@ -315,7 +327,7 @@ def compare(exercise_id: str, ref_kind: str, ref, kind: str, got, *, rtol: float
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         return False, "the answer is not finite (nan or inf)" + (f" at index {idx}" if got.ndim else "")
-    close = np.isclose(got, ref, rtol=rtol, atol=atol)
+    close = match_entries(ref, got, rtol=rtol, atol=atol)
     if close.all():
         return True, ""
     first = tuple(int(i) for i in np.argwhere(~close)[0]) if got.ndim else ()

@@ -26,7 +26,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..exercises import RUN_PAST_TAG, forbidden_names, parse_exercise, strip_answer, strip_solution
+from ..exercises import (RUN_PAST_TAG, forbidden_names, parse_exercise, stored_check_output, strip_answer,
+                         strip_solution)
 
 __all__ = ["Exercise", "RefCell", "Reference", "Submission", "NotebookError", "read_reference",
            "read_submission", "rebuild", "release_notebook", "static_scan", "ROLE_TAGS"]
@@ -497,7 +498,7 @@ def release_notebook(reference: Reference) -> dict:
 
     Solutions become stubs, written answers become a prompt, hidden checks, instructor cells and
     rubrics are removed; everything else (the check cells with their keys and stored ``<id>: correct``
-    output) is kept as it is.  The exercise and check cells get the tag ``raises-exception``
+    output, or a predict exercise's recorded-prediction line without a value) is kept as it is.  The exercise and check cells get the tag ``raises-exception``
     (:data:`~course_lib.exercises.RUN_PAST_TAG`): a blank notebook's Run All goes past every unsolved
     stub to the end (the cells after an exercise never read its answer), while nbval still fails the
     check cell of an unsolved exercise, whose output is not the stored ``<id>: correct`` (written here
@@ -513,7 +514,8 @@ def release_notebook(reference: Reference) -> dict:
             if RUN_PAST_TAG not in tags:
                 tags.append(RUN_PAST_TAG)
         if ref.role == "check":
-            cell["outputs"] = [{"output_type": "stream", "name": "stdout", "text": [f"{ref.exercise}: correct\n"]}]
+            line = stored_check_output(ref.exercise, reference.exercises[ref.exercise].kind)
+            cell["outputs"] = [{"output_type": "stream", "name": "stdout", "text": [line]}]
             cell["execution_count"] = cell.get("execution_count") or 1
         if ref.role in ("exercise", "answer"):
             cell["source"] = _lines(reference.exercises[ref.exercise].stub)
