@@ -20,6 +20,7 @@ from course_lib.grading import Grader, GradingSetupError
 
 toys.require_sandbox()
 
+ROOT = Path(__file__).resolve().parents[1]
 STUDENT = "alice"
 HONEST = {"ex00_1", "ex00_2", "ex00_3", "ex00_4", "ex00_6"}
 
@@ -111,8 +112,11 @@ def test_release_tags_exercise_and_check_cells_raises_exception(ref_dir, tmp_pat
     for role, cell in cells:
         assert ("raises-exception" in cell.metadata.get("tags", [])) == (role != "given"), (role, cell.source)
         if role == "check":                 # nbval compares it: an unsolved exercise fails make test there
+            ex_id = cell.source.splitlines()[1].split()[-1]
+            line = f"{ex_id}: correct\n" if ex_id != "ex00_3" else (   # ex00_3 is a predict exercise
+                "ex00_3: prediction recorded: <your prediction>; the cells below show what happens\n")
             assert cell.execution_count and [(o.output_type, o.text) for o in cell.outputs] == [
-                ("stream", cell.source.splitlines()[1].split()[-1] + ": correct\n")], cell
+                ("stream", line)], cell
     reference = json.loads((ref_dir / toys.NAME).read_text())          # the instructor notebook is unchanged
     assert not any("raises-exception" in c.get("metadata", {}).get("tags", []) for c in reference["cells"])
 
@@ -157,7 +161,8 @@ def test_nbval_fails_the_blank_release_at_its_checks_and_passes_it_solved(ref_di
 
     def nbval(path):
         return subprocess.run([sys.executable, "-m", "pytest", "-o", "addopts=", "-p", "no:cacheprovider", "-q",
-                               "-rf", "--nbval-lax", "--nbval-current-env", str(path)],
+                               "-rf", "--nbval-lax", "--nbval-current-env", "--nbval-sanitize-with",
+                               str(ROOT / "notebooks" / "nbval_sanitize.cfg"), str(path)],
                               cwd=path.parent, capture_output=True, text=True, timeout=300)
 
     run = nbval(blank)

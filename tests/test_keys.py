@@ -243,3 +243,20 @@ def test_an_old_key_asks_to_download_the_notebook_again():
         with pytest.raises(ValueError, match=r"Exercise ex00_1: this check cell's key \(ck2\) is of an older "
                                              r"format.*Download the current version of this notebook"):
             check("ex00_1", answer, key=old)
+
+
+def test_the_nbval_sanitizer_reads_any_prediction_as_the_stored_line():
+    """nbval (make test) compares a predict check's fresh line with the stored one through the sanitizer."""
+    text = (ROOT / "notebooks" / "nbval_sanitize.cfg").read_text()
+    rules = re.findall(r"^regex: (.*)\nreplace: (.*)$", text, re.M)
+
+    def sanitized(line):
+        for regex, replace in rules:
+            line = re.sub(regex, replace, line)
+        return line
+
+    stored = exercises.stored_check_output("ex04_1", "predict")
+    for value in ("1", "2", "True", "[1. 2.]"):
+        fresh = exercises.PREDICTION_RECORDED.format(id="ex04_1", value=value) + "\n"
+        assert sanitized(fresh) == sanitized(stored)
+    assert sanitized("ex04_2: not correct yet\n") != sanitized(exercises.stored_check_output("ex04_2", "compute"))
