@@ -402,12 +402,16 @@ def make_key(exercise_id: str, expected, *, rtol: float = 1e-9, atol: float = 1e
 def read_key(exercise_id: str, key: str) -> dict:
     """The fields of a key (:func:`make_key`); a key of an older format is a ValueError saying to download
     the notebook again, any other malformed key a ValueError saying so."""
-    if isinstance(key, str) and re.fullmatch(r"ck\d+:.*", key, re.S) and not key.startswith(_KEY_PREFIX):
-        raise ValueError(
-            f"Exercise {exercise_id}: this check cell's key ({key.split(':', 1)[0]}) is of an older format than "
-            f"this course_lib reads ({_KEY_PREFIX[:-1]}), so the cell cannot check your answer. Download the "
-            "current version of this notebook and copy your answers into it (the grader does not use the key: "
-            "your grade is not affected)")
+    version = re.match(r"ck(\d+):", key) if isinstance(key, str) else None
+    if version and not key.startswith(_KEY_PREFIX):
+        ours = int(_KEY_PREFIX[2:-1])
+        what = (f"of an older format (ck{version[1]}) than this course_lib reads (ck{ours}), so the cell cannot "
+                "check your answer. Download the current version of this notebook and copy your answers into it"
+                if int(version[1]) < ours else
+                f"of a newer format (ck{version[1]}) than this course_lib reads (ck{ours}), so the cell cannot "
+                "check your answer. Update course_lib to the version the course gives out")
+        raise ValueError(f"Exercise {exercise_id}: this check cell's key is {what} (the grader does not use the "
+                         "key: your grade is not affected)")
     if not isinstance(key, str) or not key.startswith(_KEY_PREFIX):
         raise ValueError(f"check({exercise_id!r}): malformed key (a notebook bug: rerun the key update)")
     raw = key[len(_KEY_PREFIX):]

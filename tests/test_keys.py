@@ -240,9 +240,11 @@ def test_an_old_key_asks_to_download_the_notebook_again():
     old = "ck2:" + base64.urlsafe_b64encode(json.dumps({"k": "array", "r": 1e-6, "a": 1e-9, "s": [], "e": [4],
                                                         "g": "0", "h": "0" * 32}).encode()).decode().rstrip("=")
     for answer in (19.62, -19.62):
-        with pytest.raises(ValueError, match=r"Exercise ex00_1: this check cell's key \(ck2\) is of an older "
-                                             r"format.*Download the current version of this notebook"):
+        with pytest.raises(ValueError, match=r"Exercise ex00_1: this check cell's key is of an older format "
+                                             r"\(ck2\).*Download the current version of this notebook"):
             check("ex00_1", answer, key=old)
+    with pytest.raises(ValueError, match=r"of a newer format \(ck9\).*Update course_lib"):
+        check("ex00_1", 19.62, key="ck9:" + old[4:])
 
 
 def test_the_nbval_sanitizer_reads_any_prediction_as_the_stored_line():
