@@ -58,24 +58,30 @@ def grid_bits(values: np.ndarray, rtol: float, atol: float) -> str:
         return "0" * values.size
     y = _coordinates(values, rtol, atol).ravel()
     frac = y - np.floor(y)
-    return "".join("0" if 0.25 <= f < 0.75 else "1" for f in frac)
+    middle = (frac >= 0.25) & (frac < 0.75)
+    return (ord("1") - middle.astype(np.uint8)).astype(np.uint8).tobytes().decode("ascii")
+
+
+def _cell_numbers(flat: np.ndarray, rtol: float, atol: float, bits: str) -> tuple[np.ndarray, np.ndarray]:
+    """(sign, k) per entry: k its cell on the grid its bit chooses; the sign counts only with atol = 0,
+    where 0 is a cell of its own (nothing but 0 is close to it).  A non-finite entry gets k = nan."""
+    g = np.frombuffer(bits.encode("ascii"), dtype=np.uint8).astype(float) - ord("0")
+    k = np.floor(_coordinates(flat, rtol, atol) - 0.5 * g)
+    if atol == 0:
+        return np.sign(flat), np.where(flat == 0, 0.0, k)
+    return np.zeros_like(flat), k
 
 
 def cells(values: np.ndarray, rtol: float, atol: float, bits: str) -> list:
-    """Each entry's cell on the grid its bit chooses.  Exact tolerances (both 0) keep the value itself; with
-    atol = 0 the sign is part of the cell and 0 is a cell of its own (nothing but 0 is close to it)."""
+    """Each entry's cell on the grid its bit chooses, as text (what a key hashes).  Exact tolerances (both 0)
+    keep the value itself; with atol = 0 the sign is part of the cell and 0 is a cell of its own."""
     flat = values.astype(float).ravel()
     if rtol == 0 and atol == 0:
         return [repr(float(v) + 0.0) for v in flat]
-    y = _coordinates(flat, rtol, atol)
-    out = []
-    for v, yv, g in zip(flat, y, bits):
-        if v == 0 and atol == 0:
-            out.append("0")
-        else:
-            cell = math.floor(float(yv) - 0.5 * int(g))
-            out.append(f"{'-' if v < 0 else '+'}{cell}" if atol == 0 else str(cell))
-    return out
+    sign, k = _cell_numbers(flat, rtol, atol, bits)
+    if atol == 0:
+        return ["0" if s == 0 else f"{'-' if s < 0 else '+'}{int(c)}" for s, c in zip(sign, k)]
+    return [str(int(c)) for c in k]
 
 
 def match_entries(expected, answer, *, rtol: float, atol: float) -> np.ndarray:
@@ -94,6 +100,9 @@ def match_entries(expected, answer, *, rtol: float, atol: float) -> np.ndarray:
     got = np.asarray(answer, dtype=float)
     if ref.shape != got.shape:
         raise ValueError(f"match_entries: shapes differ, {ref.shape} and {got.shape}")
+    if rtol == 0 and atol == 0:
+        return ref == got
     bits = grid_bits(ref, rtol, atol)
-    same = [a == b for a, b in zip(cells(ref, rtol, atol, bits), cells(got, rtol, atol, bits))]
-    return np.array(same, dtype=bool).reshape(ref.shape)
+    # the numbers behind cells(): equal numbers are equal texts, so this is the key's own comparison
+    (s_ref, k_ref), (s_got, k_got) = (_cell_numbers(v.ravel(), rtol, atol, bits) for v in (ref, got))
+    return ((s_ref == s_got) & (k_ref == k_got)).reshape(ref.shape)

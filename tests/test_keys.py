@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from course_lib import exercises
-from course_lib.answer_grid import grid_bits, match_entries
+from course_lib.answer_grid import cells, grid_bits, match_entries
 from course_lib.exercises import check, make_key, read_key
 from course_lib.grading.answers import Comparer, compare
 
@@ -143,6 +143,21 @@ def test_within_the_tolerance_passes_beyond_three_fails(rtol, atol):
         wide = atol + max(rtol, 1e-12) * abs(x)          # rtol below 1e-12 counts as 1e-12
         far = x + wide * np.concatenate([rng.uniform(3.2, 50, 200), -rng.uniform(3.2, 50, 200)])
         assert not match_entries(np.full(far.shape, x), far, rtol=rtol, atol=atol).any(), (x, rtol, atol)
+
+
+@pytest.mark.parametrize("rtol, atol", TOLERANCES + [(0.0, 0.0)])
+def test_the_graders_cell_numbers_are_the_keys_cell_texts(rtol, atol):
+    """The grader compares cell numbers, the key hashes cell texts: the same verdict, entry by entry."""
+    rng = np.random.default_rng(11)
+    ref = np.concatenate([rng.normal(size=300) * 10.0 ** rng.integers(-12, 12, 300), [0.0, 0.0, 1.0, -1.0]])
+    tol = atol + max(rtol, 1e-12) * np.abs(ref)
+    got = ref + tol * rng.uniform(-4, 4, ref.size)
+    got[-4:] = [0.0, -1e-300, 1.0, 1.0]
+    bits = grid_bits(ref, rtol, atol)
+    texts = np.array([a == b for a, b in zip(cells(ref, rtol, atol, bits), cells(got, rtol, atol, bits))])
+    numbers = match_entries(ref, got, rtol=rtol, atol=atol)
+    assert (texts == numbers).all()
+    assert 0 < numbers.sum() < numbers.size or rtol == atol == 0      # both sides of the edges were drawn
 
 
 def test_exact_tolerances_hash_the_value_itself():
