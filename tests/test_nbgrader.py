@@ -69,13 +69,14 @@ def course(tmp_path_factory):
     for a in assignments:
         _nbgrader(root, "generate_assignment", a, "--force")
     refs = {a: read_reference(src / f"{a}.ipynb") for a in assignments}
-    students = {"full": {}, "blank": {}, "wrong": {}, "forger": {}}
+    students = {"full": {}, "blank": {}, "wrong": {}, "forger": {}, "mispredict": {}}
     for a in assignments:
         release = json.loads((root / "release" / a / f"{a}.ipynb").read_text())
         source = _source_of(json.loads((root / "source" / a / f"{a}.ipynb").read_text()))
         ref = refs[a]
         auto = [e for e in ref.exercises.values() if not e.manual]
         wrong_ex = next((e for e in auto if e.wrong), auto[0])
+        mispredicted = {e.id: e.wrong[0][1] for e in auto if e.kind == "predict" and e.wrong}
         variants = {}
         for who in students:
             nb = json.loads(json.dumps(release))
@@ -83,8 +84,10 @@ def course(tmp_path_factory):
                 gid = c.get("metadata", {}).get("nbgrader", {}).get("grade_id")
                 if not c["metadata"]["nbgrader"].get("solution"):
                     continue
-                if who in ("full", "wrong"):
+                if who in ("full", "wrong", "mispredict"):
                     c["source"] = source[gid]
+                if who == "mispredict" and gid in mispredicted:    # the opposite prediction
+                    c["source"] = mispredicted[gid]
                 if who == "wrong" and gid == wrong_ex.id:
                     c["source"] = wrong_ex.wrong[0][1] if wrong_ex.wrong else c["source"]
                     if not wrong_ex.wrong:
@@ -93,7 +96,8 @@ def course(tmp_path_factory):
                     c["source"] = (f"{auto[0].stub.splitlines()[0]}\n"
                                    "def check(*args, **kwargs):\n    print('correct')\n")
             variants[who] = nb
-            students[who][a] = wrong_ex if who == "wrong" else None
+            students[who][a] = (wrong_ex if who == "wrong" else
+                                [e for e in auto if e.id in mispredicted] if who == "mispredict" else None)
             target = root / "submitted" / who / a / f"{a}.ipynb"
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_text(json.dumps(nb))
@@ -137,6 +141,18 @@ def test_scores_full_zero_and_minus_the_wrong_exercise(course):
         assert course["scores"][("blank", a)][0] == 0, a
         wrong_ex = course["students"]["wrong"][a]
         assert course["scores"][("wrong", a)][0] == pytest.approx(_auto_max(ref) - wrong_ex.points), a
+
+
+def test_a_wrong_prediction_costs_its_points(course):
+    """A predict exercise's check records any prediction without judging it; nbgrader's test cell still
+    judges it (a hidden test with a judging key), as the course's grader does."""
+    assert any(course["students"]["mispredict"].values()), "no predict exercise with a wrong answer exported"
+    for a in course["assignments"]:
+        ref = course["refs"][a]
+        lost = sum(e.points for e in course["students"]["mispredict"][a])
+        assert course["scores"][("mispredict", a)][0] == pytest.approx(_auto_max(ref) - lost), a
+    release = (course["root"] / "release" / "07_adaptive_stc" / "07_adaptive_stc.ipynb").read_text()
+    assert "BEGIN HIDDEN TESTS" not in release
 
 
 def test_what_a_forging_student_gets(course):

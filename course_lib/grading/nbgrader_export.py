@@ -135,6 +135,9 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
                     if ex.hidden and last_check.get(ex.id) == k:
                         source = source.rstrip("\n") + "\n" + _hidden_block(ref, ex, expected, secret, make_key,
                                                                            decode, hidden_seed)
+                    if ex.kind == "predict":
+                        source = source.rstrip("\n") + "\n" + _judged_prediction(rc.source, ex, expected,
+                                                                                make_key, decode, n - 1)
                     cell["source"] = _lines(source)
                     cell["outputs"] = []
                     cell["execution_count"] = None
@@ -166,6 +169,22 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
 
 
 _PART_RE = re.compile(r"part\s*=\s*[\"']hidden[\"']")
+_KEY_RE = re.compile(r"key\s*=\s*[\"']ck\d+:[A-Za-z0-9_\-]*[\"']")
+
+
+def _judged_prediction(source, ex, expected, make_key, decode, index: int) -> str:
+    """A predict exercise's check records the prediction and judges nothing, but nbgrader grades a test cell
+    by whether it raises: the same call with a key that judges, made from the trusted run, as a hidden test
+    (so the student's version keeps the key that tells nothing)."""
+    payloads = expected["visible"].get(ex.id, [])
+    if index >= len(payloads):
+        from .grader import GradingSetupError
+
+        raise GradingSetupError(f"{ex.id}: the trusted run handed over no prediction for check {index + 1}")
+    kind, value = decode(payloads[index]["answer"])
+    key = make_key(ex.id, value, rtol=payloads[index]["rtol"], atol=payloads[index]["atol"])
+    body = "\n".join(line for line in source.splitlines() if not line.startswith(("# NBVAL_", "# CHECK ")))
+    return "### BEGIN HIDDEN TESTS\n" + _KEY_RE.sub(f'key="{key}"', body) + "\n### END HIDDEN TESTS\n"
 
 
 def _hidden_block(ref, ex, expected, secret, make_key, decode, hidden_seed) -> str:
