@@ -4,8 +4,9 @@
     python benchmarks/grading.py --class 10      # also a class of 10 such submissions with -j 2
     python benchmarks/grading.py --no-sandbox    # the same without bubblewrap (the sandbox's cost)
 
-Targets (grading issue): one full submission graded in under 120 s of wall time on a 2-core machine
-(both cores may be used), a class of 10 with -j 2 in under 15 minutes.  "Cold" includes the trusted run
+Targets (second grading red-team issue): one full submission graded in under 30 s of wall time with a
+warm cache and under 60 s cold on a quiet 2-core machine (both cores may be used; the load average is
+printed before and after); a class of 10 with -j 2 in under 15 minutes.  "Cold" includes the trusted run
 of every reference notebook (once per grading session, then cached on disk: "warm").  The per-notebook
 split is each notebook's own wall time (notebooks run two at a time, so they add up to more than the
 total).  The reference for the ratio is running the same notebooks once with nbval-style execution
@@ -14,6 +15,7 @@ total).  The reference for the ratio is running the same notebooks once with nbv
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -51,6 +53,7 @@ def main(argv=None) -> int:
     p.add_argument("--class", dest="klass", type=int, default=0, help="also grade a class of N copies with -j 2")
     p.add_argument("--no-sandbox", action="store_true")
     args = p.parse_args(argv)
+    print("load average (1, 5, 15 min) before: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     with tempfile.TemporaryDirectory(prefix="bench-grading-") as tmp:
         tmp = Path(tmp)
         sub = tmp / "class" / "s00"
@@ -66,10 +69,10 @@ def main(argv=None) -> int:
         ok = report.passed
         print(f"grader setup (numba cache warm-up): {setup:.1f} s")
         print(f"one full submission, cold cache (reference runs included): {cold:.1f} s "
-              f"{'PASS' if cold < 120 else 'FAIL'} (target 120 s); all exercises passed: {ok}")
+              f"{'PASS' if cold < 60 else 'FAIL'} (target 60 s); all exercises passed: {ok}")
         grader2 = Grader(NB_DIR, **kw)
         warm, report2 = _one(grader2, sub, "s00")
-        print(f"one full submission, warm cache: {warm:.1f} s {'PASS' if warm < 120 else 'FAIL'} (target 120 s)")
+        print(f"one full submission, warm cache: {warm:.1f} s {'PASS' if warm < 30 else 'FAIL'} (target 30 s)")
         print("per-notebook wall time (warm):")
         for nb in report2.notebooks:
             print(f"  {nb.name:28s} {nb.seconds:6.1f} s  {sum(e.result == 'pass' for e in nb.exercises)}/"
@@ -87,6 +90,7 @@ def main(argv=None) -> int:
             n_ok = sum(r.passed for r in res.reports.values())
             print(f"class of {args.klass} with -j 2: {wall:.0f} s ({wall / 60:.1f} min) "
                   f"{'PASS' if wall < 900 else 'FAIL'} (target 15 min); {n_ok}/{args.klass} fully passed")
+    print("load average (1, 5, 15 min) after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
 
 
