@@ -156,11 +156,16 @@ def test_a_wrong_prediction_costs_its_points(course):
 
 
 def test_what_a_forging_student_gets(course):
-    """Recorded, not endorsed: redefining `check` in an exercise cell passes nbgrader's in-kernel tests
-    of the later exercises too (docs/jupyterhub.md says so); the course's own grader fails it."""
-    for a in course["assignments"]:
-        forged = course["scores"][("forger", a)][0]
-        assert forged > 0, f"{a}: expected the forgery to earn points under nbgrader (got {forged})"
+    """Recorded, not endorsed: redefining `check` in an exercise cell passes nbgrader's in-kernel tests of the
+    later exercises whose arguments evaluate without the student's work (the toy's checks read a variable);
+    an exercise graded as a function still needs the function, since its test calls it before `check` (notebook
+    00's two are functions, and the blank stub raises). docs/jupyterhub.md says so; the course's own grader
+    fails every forgery."""
+    forged = {a: course["scores"][("forger", a)][0] for a in course["assignments"]}
+    assert forged["00_toy"] > 0, forged
+    assert forged["00_setup_check"] == 0, forged
+    for a, got in forged.items():
+        assert got <= course["scores"][("full", a)][0], (a, got)
 
 
 def test_nbgrader_validate_passes_on_the_reference(course):
