@@ -70,6 +70,12 @@ def strip_live_pages(nb) -> int:
     notebook ``nb`` (changed in place), keeping the snapshot; returns how many outputs changed."""
     from .display import snapshot_only
 
+    return _rewrite_viewer_outputs(nb, snapshot_only)
+
+
+def _rewrite_viewer_outputs(nb, rewrite) -> int:
+    """Replace the HTML of every viewer output of notebook ``nb`` (in place) by ``rewrite(html)``; returns how
+    many outputs changed."""
     count = 0
     for cell in nb.get("cells", []):
         for output in cell.get("outputs", []) or []:
@@ -80,9 +86,9 @@ def strip_live_pages(nb) -> int:
             text = "".join(page) if isinstance(page, list) else page
             if "course-lib-viewer" not in text:
                 continue
-            stripped = snapshot_only(text)
-            if stripped != text:
-                data["text/html"] = stripped
+            new = rewrite(text)
+            if new != text:
+                data["text/html"] = new
                 count += 1
     return count
 
@@ -172,21 +178,7 @@ def refresh_snapshots(nb) -> int:
                     logging.getLogger("course_lib").warning("viewer snapshot not redrawn: %s", exc)
         return match.group(0) if drawn[sid] is None else match.group(1) + drawn[sid] + match.group(4)
 
-    count = 0
-    for cell in nb.get("cells", []):
-        for output in cell.get("outputs", []) or []:
-            data = output.get("data") or {}
-            page = data.get("text/html")
-            if page is None:
-                continue
-            text = "".join(page) if isinstance(page, list) else page
-            if "course-lib-viewer" not in text:
-                continue
-            new = _SNAPSHOT.sub(redraw, text)
-            if new != text:
-                data["text/html"] = new
-                count += 1
-    return count
+    return _rewrite_viewer_outputs(nb, lambda text: _SNAPSHOT.sub(redraw, text))
 
 
 def pre_save_hook(model, path=None, contents_manager=None, **kwargs):
