@@ -92,6 +92,8 @@ KINDS = ("implement", "derive", "compute", "predict", "explain")
 HANDOVER_MIME = "application/vnd.course-lib.answer+json"
 #: Environment variable the grader sets to ``1`` in the kernels it runs.
 GRADING_ENV = "COURSE_LIB_GRADING"
+#: Set to ``1`` as well in the grader's trusted runs: :func:`check` then also compares with the key.
+VERIFY_ENV = "COURSE_LIB_GRADING_VERIFY"
 
 _HEADER_RE = re.compile(
     r"#\s*EXERCISE (?P<id>\S+?)(?: \[(?P<kind>[a-z]+), (?P<points>\d+(?:\.\d+)?) points?\])?: (?P<task>\S.*)"
@@ -535,8 +537,10 @@ def check(exercise_id: str, answer, *, key: str | None = None, hint: str = "", r
         ``"visible"`` (the check cell) or ``"hidden"`` (an instructor-only hidden check: no key, nothing
         printed outside grading).
 
-    In a grading kernel (``COURSE_LIB_GRADING=1``) nothing is compared or printed: the answer is handed
-    over to the grader as data (:func:`encode_answer`).
+    In a grading kernel (``COURSE_LIB_GRADING=1``) nothing is printed: the answer is handed over to the
+    grader as data (:func:`encode_answer`).  In the grader's trusted run of the reference
+    (``COURSE_LIB_GRADING_VERIFY=1`` as well) the visible answer is also compared with its key, and a
+    mismatch raises: the reference, as the grader runs it, no longer gives what its keys were made from.
     """
     _validate_id(exercise_id)
     if part not in ("visible", "hidden"):
@@ -548,6 +552,8 @@ def check(exercise_id: str, answer, *, key: str | None = None, hint: str = "", r
                    "seed": _HIDDEN_SEEDS.get(exercise_id) if part == "hidden" else None, "hint": str(hint)[:500],
                    "answer": encode_answer(answer)}
         publish_display_data({HANDOVER_MIME: payload})
+        if os.environ.get(VERIFY_ENV) == "1" and part == "visible" and key is not None:
+            _self_check(exercise_id, answer, key, "the reference no longer matches its key")
         return
     if part == "hidden":
         encode_answer(answer)

@@ -190,8 +190,9 @@ def update_keys(src_dir=None, *, sandbox: bool = False, check_only: bool = False
             continue
         solutions = {c.exercise: c.source for c in ref.cells if c.role == "exercise"}
         with tempfile.TemporaryDirectory(prefix="course-keys-", dir=run_folder()) as tmp:
-            run = run_notebook(ref, solutions, fresh_workdir(tmp),
-                               SessionConfig(sandbox=sandbox, cell_timeout=600, notebook_timeout=1800))
+            run = run_notebook(ref, solutions, fresh_workdir(tmp),        # demo cells too: as students run it
+                               SessionConfig(sandbox=sandbox, cell_timeout=600, notebook_timeout=1800),
+                               keep_demos=True)
         problems = [run.error] if run.error else []
         problems += [f"{i}: {w}" for i, w in {**run.cell_errors, **run.faults}.items()] + run.given_errors
         if problems:

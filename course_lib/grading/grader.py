@@ -26,6 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..exercises import VERIFY_ENV
 from . import answers as _answers
 from .lifetime import run_folder, supervised
 from .notebook import NotebookError, Reference, read_reference, read_submission, static_scan
@@ -495,7 +496,8 @@ class Grader:
                                   "cell_timeout": max(self.config.cell_timeout, 600.0)})
         with tempfile.TemporaryDirectory(prefix="course-ref-", dir=run_folder()) as tmp:
             wd = fresh_workdir(tmp)
-            run = run_notebook(ref, solutions, wd, config, seeds=seeds, session_factory=self.session_factory)
+            run = run_notebook(ref, solutions, wd, config, seeds=seeds, session_factory=self.session_factory,
+                               env={VERIFY_ENV: "1"})
         problems = []
         if run.error:
             problems.append(run.error)

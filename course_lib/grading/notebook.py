@@ -15,6 +15,14 @@ wrong          wrong   ``# WRONG <id>: <mistake>``, instructor only: a typical w
 given          (none)  everything else: the reference's copy runs, whatever the student's file holds
 =============  ======  ============================================================================
 
+A given code cell may also carry the tag ``demo`` (:data:`DEMO_TAG`): a plot, a viewer or a thesis
+figure that no grade depends on.  The grader skips demo cells unless a cell it runs reads a name whose
+latest binding is in one (:mod:`.dataflow`); then it runs them all (:func:`rebuild`).  A reference whose
+own solutions or stubs read from a demo cell is refused, and every trusted run checks that each check of
+the reference still answers as its key says (:func:`course_lib.exercises.check` with
+``COURSE_LIB_GRADING_VERIFY=1``), so a tag on a cell a check depends on through a side effect is found
+before anyone is graded.
+
 Only the exercise and answer cells of a submission are used (nbgrader's rule).
 """
 from __future__ import annotations
@@ -30,9 +38,11 @@ from ..exercises import (RUN_PAST_TAG, forbidden_names, parse_exercise, stored_c
                          strip_solution)
 
 __all__ = ["Exercise", "RefCell", "Reference", "Submission", "NotebookError", "read_reference",
-           "read_submission", "rebuild", "release_notebook", "static_scan", "ROLE_TAGS"]
+           "read_submission", "rebuild", "release_notebook", "static_scan", "ROLE_TAGS", "DEMO_TAG"]
 
 ROLE_TAGS = ("exercise", "answer", "check", "hidden", "instructor", "rubric", "wrong")
+#: The tag of a given code cell that no grade depends on: the grader skips it (see the module's text).
+DEMO_TAG = "demo"
 _CHECK_RE = re.compile(r"^# CHECK (\S+)\s*$", re.M)
 _HIDDEN_RE = re.compile(r"^# HIDDEN (\S+)\s*$", re.M)
 _WRONG_RE = re.compile(r"^# WRONG (ex\d{2}_\d+): (.+)$", re.M)
@@ -81,6 +91,7 @@ class RefCell:
     cell_type: str
     source: str
     exercise: str | None = None
+    demo: bool = False              # a given code cell tagged DEMO_TAG
 
 
 @dataclass
@@ -207,11 +218,36 @@ def read_reference(path) -> Reference:
                         resolve_name(name)
                 except (ValueError, AttributeError) as exc:
                     raise NotebookError(f"{where}: {exc}") from None
-        cells.append(RefCell(role=role, cell_type=ctype, source=src, exercise=ex_id))
+        demo = DEMO_TAG in _tags(cell)
+        if demo and (role != "given" or ctype != "code"):
+            raise NotebookError(f"{where}: the tag {DEMO_TAG!r} is for given code cells, not a {role} {ctype} cell")
+        cells.append(RefCell(role=role, cell_type=ctype, source=src, exercise=ex_id, demo=demo))
     for ex in exercises.values():
         if not ex.manual and ex.checks == 0:
             raise NotebookError(f"{path.name}: exercise {ex.id} has no check cell")
-    return Reference(name=path.name, path=path, nb=nb, cells=cells, exercises=exercises)
+    ref = Reference(name=path.name, path=path, nb=nb, cells=cells, exercises=exercises)
+    _check_demos(ref)
+    return ref
+
+
+def _check_demos(ref: Reference) -> None:
+    """NotebookError if a demo cell cannot be followed, or the reference's solutions or stubs read from one."""
+    from .dataflow import cell_names
+
+    index = {id(c): k for k, c in enumerate(ref.cells)}
+    for c in ref.cells:
+        if c.demo and cell_names(c.source) is None:
+            raise NotebookError(f"{ref.name} cell {index[id(c)]}: a {DEMO_TAG!r} cell must be plain Python whose "
+                                "names can be followed (no magic, star import, eval/exec or globals())")
+    solutions = {c.exercise: c.source for c in ref.cells if c.role == "exercise"}
+    for answers, what in ((solutions, "the reference solution"), ({}, "the stub")):
+        cells = rebuild(ref, answers, keep_demos=True)
+        reader = _demo_reader(cells)
+        if reader is not None:
+            k, name, j = reader
+            raise NotebookError(f"{ref.name}: code cell {k + 1} ({cells[k].role}{' ' + cells[k].exercise if cells[k].exercise else ''}, "
+                                f"with {what}) reads {name!r} from code cell {j + 1}, tagged {DEMO_TAG!r}: a cell "
+                                "that a grade depends on cannot be a demo")
 
 
 @dataclass
@@ -282,16 +318,39 @@ class RunCell:
     role: str
     source: str
     exercise: str | None
+    demo: bool = False
 
 
-def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[RunCell]:
+def _demo_reader(cells: list) -> tuple | None:
+    """The first (reader k, name, demo cell j) where a cell that runs reads a name last bound in a demo
+    cell; (k, "?", j) when a cell that runs cannot be followed and a demo cell precedes it; else None."""
+    from .dataflow import cell_names, reads_from
+
+    names = [cell_names(c.source) for c in cells]
+    for k, (cell, entry) in enumerate(zip(cells, names)):
+        if entry is None and not cell.demo:
+            before = [j for j in range(k) if cells[j].demo]
+            if before:
+                return k, "?", before[-1]
+    for k, got in enumerate(reads_from(names)):
+        if cells[k].demo:
+            continue
+        for name, j in sorted(got.items()):
+            if cells[j].demo:
+                return k, name, j
+    return None
+
+
+def rebuild(reference: Reference, answers: dict[str, str], stubbed=(), *, keep_demos: bool = False) -> list[RunCell]:
     """The code cells to run: the reference's given, check and hidden cells, the answers in their places.
 
     ``answers`` maps exercise id -> the source to use for its cell (the student's, or the reference
     solution for a trusted run); an exercise in ``stubbed`` or missing from ``answers`` gets its stub.
     Instructor-only and markdown cells are left out, and so are the given cells after the last exercise,
     check or hidden cell: a cell can only use what ran before it, so those cannot change a verdict (in
-    the course they are the thesis reproductions that close notebooks 07 and 08).
+    the course they are the thesis reproductions that close notebooks 07 and 08).  The given cells tagged
+    ``demo`` are left out too, unless ``keep_demos`` or a cell that runs reads a name whose latest binding
+    is in one (an answer that uses a demo's variable): then every demo cell runs, as in the notebook.
     """
     out = []
     for cell in reference.cells:
@@ -302,10 +361,12 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=()) -> list[R
             src = ex.stub if cell.exercise in stubbed else answers.get(cell.exercise, ex.stub)
             out.append(RunCell("exercise", src, cell.exercise))
         else:
-            out.append(RunCell(cell.role, cell.source, cell.exercise))
+            out.append(RunCell(cell.role, cell.source, cell.exercise, cell.demo))
     while out and out[-1].role == "given":
         out.pop()
-    return out
+    if keep_demos or not any(c.demo for c in out) or _demo_reader(out) is not None:
+        return out
+    return [c for c in out if not c.demo]
 
 
 _ESCAPES = {"_allow", "_forbid", "_ACTIVE", "_ACTIVE_ID", "__wrapped__", "__closure__", "__kwdefaults__",

@@ -146,7 +146,7 @@ def _run(session, code: str, timeout: float):
 
 def run_notebook(reference: Reference, answers: dict, workdir, config: SessionConfig, *,
                  seeds: dict | None = None, env: dict | None = None, session_factory=None,
-                 stop_at: tuple | None = None) -> NotebookRun:
+                 stop_at: tuple | None = None, keep_demos: bool = False) -> NotebookRun:
     """Run ``reference`` rebuilt with ``answers`` in a fresh kernel in ``workdir``.
 
     Parameters
@@ -161,6 +161,9 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
     stop_at : (float, str), optional
         A deadline (``time.monotonic()``) earlier than the notebook's own, and the reason it gives (the
         student's time limit): a cell it cuts short ends the run with that reason, not a fault.
+    keep_demos : bool
+        Run the given cells tagged ``demo`` as well (the keys are made so, from the notebook as students
+        run it); by default :func:`~.notebook.rebuild` leaves them out.
     """
     from .sandbox import KernelSession
 
@@ -188,7 +191,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
         if carried is not None:     # a rerun only for the remaining hidden checks: the rest is known, untainted
             run.cell_errors, run.given_errors, run.handovers = _records(*carried)
         before_hidden = None
-        cells = rebuild(reference, answers, stubbed)
+        cells = rebuild(reference, answers, stubbed, keep_demos=keep_demos)
         # every cell in order, a hidden check only noting the namespace where it stands; the hidden checks last
         plan = [(k, "note" if c.role == "hidden" else "run") for k, c in enumerate(cells)]
         plan += [(k, "run") for k, c in enumerate(cells) if c.role == "hidden"]
