@@ -54,7 +54,9 @@ def test_cell_names(source, binds, reads):
 
 @pytest.mark.parametrize("source", ["%timeit f()", "from numpy import *", "eval('x')", "exec(code)",
                                     "v = vars()", "g = globals()", "print(_)", "y = _3", "Out[2]",
-                                    "get_ipython().user_ns['x']", "f.__globals__['x']", "import sys\nsys.modules['__main__'].x"])
+                                    "get_ipython().user_ns['x']", "f.__globals__['x']", "import sys\nsys.modules['__main__'].x",
+                                    "f = " + "lambda: " * 3000 + "x",            # MemoryError in the parser
+                                    "x = y" + ".a" * 200000])                    # RecursionError in the parser
 def test_cells_that_cannot_be_followed(source):
     assert cell_names(source) is None
 
@@ -84,7 +86,8 @@ def test_demo_skipped_unless_an_answer_reads_from_it(tmp_path):
 
 def test_a_demo_tag_on_a_cell_a_grade_depends_on_is_refused(tmp_path):
     needed = _notebook(check='# NBVAL_CHECK_OUTPUT\n# CHECK ex00_1\ncheck("ex00_1", f(data) * scale, key=None)')
-    with pytest.raises(NotebookError, match=r"reads 'scale' from code cell 2, tagged 'demo'"):
+    with pytest.raises(NotebookError, match=r"00_toy.ipynb cell 3 \(check cell of ex00_1, with the reference solution\) "
+                                          r"reads 'scale' from cell 1, tagged 'demo'"):
         read_reference(toys.write(needed, tmp_path / "a" / toys.NAME))
     with pytest.raises(NotebookError, match=r"cell 2: the tag 'demo' is for given code cells"):
         nb = _notebook()

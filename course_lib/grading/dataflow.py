@@ -122,13 +122,17 @@ def _bound_first(stmt) -> set:
 
 def cell_names(source: str):
     """``(binds, reads_from_before)`` of one code cell as frozensets, or ``None`` when its names cannot
-    be followed statically (see the module's text)."""
+    be followed statically (see the module's text), including a cell too deeply nested to analyse."""
     try:
-        tree = ast.parse(source)
-        table = symtable.symtable(source, "<cell>", "exec")
-        nodes = list(ast.walk(tree))
+        return _cell_names(source)
     except (SyntaxError, ValueError, RecursionError, MemoryError, TypeError):
         return None
+
+
+def _cell_names(source: str):
+    tree = ast.parse(source)
+    table = symtable.symtable(source, "<cell>", "exec")
+    nodes = list(ast.walk(tree))
     ok_globals, literal_reads = _literal_globals(nodes)
     stored = {n.id for n in nodes if isinstance(n, ast.Name) and not isinstance(n.ctx, ast.Load)}
     for node in nodes:

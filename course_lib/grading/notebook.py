@@ -245,9 +245,10 @@ def _check_demos(ref: Reference) -> None:
         reader = _demo_reader(cells)
         if reader is not None:
             k, name, j = reader
-            raise NotebookError(f"{ref.name}: code cell {k + 1} ({cells[k].role}{' ' + cells[k].exercise if cells[k].exercise else ''}, "
-                                f"with {what}) reads {name!r} from code cell {j + 1}, tagged {DEMO_TAG!r}: a cell "
-                                "that a grade depends on cannot be a demo")
+            role = cells[k].role + " cell" + (f" of {cells[k].exercise}" if cells[k].exercise else "")
+            raise NotebookError(f"{ref.name} cell {cells[k].index} ({role}, with {what}) reads {name!r} "
+                                f"from cell {cells[j].index}, tagged {DEMO_TAG!r}: a cell that a grade depends on "
+                                "cannot be a demo")
 
 
 @dataclass
@@ -319,6 +320,7 @@ class RunCell:
     source: str
     exercise: str | None
     demo: bool = False
+    index: int | None = None        # the cell's index in the reference notebook
 
 
 def _demo_reader(cells: list) -> tuple | None:
@@ -353,15 +355,15 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=(), *, keep_d
     is in one (an answer that uses a demo's variable): then every demo cell runs, as in the notebook.
     """
     out = []
-    for cell in reference.cells:
+    for k, cell in enumerate(reference.cells):
         if cell.cell_type != "code" or cell.role in ("instructor", "rubric", "answer", "wrong"):
             continue
         if cell.role == "exercise":
             ex = reference.exercises[cell.exercise]
             src = ex.stub if cell.exercise in stubbed else answers.get(cell.exercise, ex.stub)
-            out.append(RunCell("exercise", src, cell.exercise))
+            out.append(RunCell("exercise", src, cell.exercise, index=k))
         else:
-            out.append(RunCell(cell.role, cell.source, cell.exercise, cell.demo))
+            out.append(RunCell(cell.role, cell.source, cell.exercise, cell.demo, index=k))
     while out and out[-1].role == "given":
         out.pop()
     if keep_demos or not any(c.demo for c in out) or _demo_reader(out) is not None:
