@@ -5,9 +5,12 @@ friction the run integrates ``(M + A) qdd + C qd + g + f(qd) = tau``, the energi
 rotors' and the result reports the power put in and the power friction dissipates
 (``docs/friction.md``).
 
-This module is the driver: it cuts the run into segments at plant changes and controller samples
-and integrates each (:func:`_fixed_segment`, :func:`_adaptive_segment`) with the checks that stop
-a runaway.  The torque sources and the controller protocol are :mod:`course_lib.sources`, the
+This module is the driver: :func:`simulate` checks its arguments and hands them to a run object
+(``_Run``), which cuts the run into segments at plant changes and controller samples, integrates
+each (fixed step, or a scipy solver stepped by hand) and after every step asks its stop conditions,
+event objects with ``.terminal`` and a status as in scipy's ``solve_ivp`` (:mod:`course_lib.events`:
+non-finite state, runaway speed, energy bound, collapsed step size, step budget, wall clock, the
+user's ``stop_when``), whether the run ends there.  The torque sources and the controller protocol are :mod:`course_lib.sources`, the
 plant interface and shared input checks :mod:`course_lib.plant`, many starts at once
 :mod:`course_lib.batch`.
 
@@ -86,6 +89,7 @@ from typing import Optional
 import numpy as np
 import scipy.integrate as _si
 
+from . import events
 from .integrators import FIXED_STEP_METHODS, STEPPERS, MidpointDidNotConverge, midpoint_step
 from .model import Model
 from .plant import PROGRESS_AFTER, Plant, Progress, check_positive, check_vector
@@ -281,6 +285,8 @@ def _tolerances(method, rtol, atol):
 # ----------------------------------------------------------------------------------------------
 
 class _Stop(Exception):
+    """An integrator failure (not a stop condition): ends the run with ``status`` and ``message``."""
+
     def __init__(self, t, status, message):
         super().__init__(message)
         self.t, self.status, self.message = t, status, message
@@ -295,84 +301,107 @@ class _Recorder:
         self.q.append(np.array(q, dtype=float))
         self.qd.append(np.array(qd, dtype=float))
 
-
-def _energy_check(bound, E0, plant, q, qd, t):
-    if bound is None:
-        return
-    K, P = plant.energies(q, qd)
-    E = K + P
-    lo, hi = bound(E0)
-    if not (lo <= E <= hi):
-        raise _Stop(t, -1, f"energy left energy_bound at t = {t:.6g} s: E = {E:.9g} J outside "
-                          f"[{lo:.9g}, {hi:.9g}] J (E0 = {E0:.9g} J)")
+    def replace_tail(self, t, q, qd):
+        """Drop what was recorded after ``t`` and end the record at ``(t, q, qd)``."""
+        while self.t and self.t[-1] > t:
+            self.t.pop(), self.q.pop(), self.qd.pop()
+        if not self.t or self.t[-1] < t:
+            self.add(t, q, qd)
 
 
-#: Bisection steps that locate the time at which ``stop_when`` turns True inside a step (2^-50 of it).
-LOCATE_ITERATIONS = 50
+@dataclass
+class _Options:
+    """simulate's checked arguments."""
+
+    q0: np.ndarray
+    qd0: np.ndarray
+    t_final: float
+    method: str
+    fixed: bool
+    rtol: Optional[float]
+    atol: Optional[float]
+    dt: Optional[float]
+    t_eval: Optional[np.ndarray]
+    energy_bound: Optional[object]          # E0 -> (lo, hi), or None
+    max_steps: int
+    runaway_speed: Optional[float]
+    wall_time_limit: Optional[float]
 
 
-def _stop_check(stop_when, t0, t, q, qd, rec, state_at):
-    """Stop at the first time in ``(t0, t]`` where ``stop_when`` holds, located by bisection.
-
-    ``stop_when`` was False at ``t0`` (else the run had stopped there); ``state_at(s)`` gives the state
-    at any ``s`` in ``[t0, t]`` (the dense output of an adaptive step, or a partial fixed step).  The
-    located state replaces the step's end in the result.
-    """
-    if stop_when is None or not stop_when(t, q, qd):
-        return
-    lo, hi, qh, qdh = t0, t, q, qd
-    for _ in range(LOCATE_ITERATIONS):
-        if hi - lo <= 4.0 * np.finfo(float).eps * max(abs(hi), 1.0):
-            break
-        mid = 0.5 * (lo + hi)
-        qm, qdm = state_at(mid)
-        if stop_when(mid, qm, qdm):
-            hi, qh, qdh = mid, qm, qdm
-        else:
-            lo = mid
-    while rec.t and rec.t[-1] > hi:            # the step's end, or output times after the located stop
-        rec.t.pop(), rec.q.pop(), rec.qd.pop()
-    if not rec.t or rec.t[-1] < hi:
-        rec.add(hi, qh, qdh)
-    raise _Stop(hi, 1, f"stop_when returned True at t = {hi:.9g} s (located inside the step ending at {t:.6g} s)")
+def _check_t_eval(t_eval, t_final, fixed, dt, method):
+    if t_eval is not None:
+        if not fixed and dt is not None:
+            raise ValueError(f"give either dt (output spacing) or t_eval for method {method!r}, not both")
+        t_eval = np.asarray(t_eval, dtype=float).ravel()
+        if t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0) \
+                or t_eval[0] < 0 or t_eval[-1] > t_final * (1 + 1e-12):
+            raise ValueError(f"t_eval must be strictly increasing inside [0, t_final = {t_final:g}] s; got {t_eval!r}")
+    elif not fixed and dt is not None:
+        t_eval = np.minimum(np.arange(0.0, t_final * (1 + 1e-12), dt), t_final)
+    return t_eval
 
 
-def _reason(plant) -> str:
-    """`` (why)`` from the plant's last failure at a finite state, or nothing (a message's tail)."""
-    return f" ({plant.last_error})" if plant is not None and plant.last_error else ""
+def _energy_bound(energy_bound):
+    """E0 -> (lo, hi) [J] from ``energy_bound`` (a width b: E0 -+ b; a pair: itself), or None."""
+    if energy_bound is None:
+        return None
+    if np.ndim(energy_bound) == 0:
+        width = float(energy_bound)
+        if not width > 0:
+            raise ValueError(f"energy_bound must be a positive float [J] or a pair (lo, hi); got {energy_bound!r}")
+        return lambda E0: (E0 - width, E0 + width)
+    lo, hi = (float(v) for v in energy_bound)
+    if not lo < hi:
+        raise ValueError(f"energy_bound must be a positive float [J] or a pair (lo, hi); got {energy_bound!r}")
+    return lambda E0: (lo, hi)
 
 
-def _finite_check(t, q, qd, plant=None, speed=None):
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-        raise _Stop(t, -1, f"the state became non-finite (nan or inf) at t = {t:.6g} s{_reason(plant)}")
-    if speed is not None:
-        k = int(np.argmax(np.abs(qd)))
-        if abs(qd[k]) > speed:
-            raise _Stop(t, -1, f"runaway: joint {k + 1} reached {qd[k]:.4g} rad/s at t = {t:.6g} s, beyond "
-                               f"runaway_speed = {speed:g} rad/s (a torque far too large for the arm?)")
+def _options(n, src, q0, qd0, t_final, method, rtol, atol, dt, t_eval, energy_bound, max_steps, runaway_speed,
+             wall_time_limit) -> _Options:
+    """Check simulate's arguments (ValueError naming the argument and its value) and fill in the defaults."""
+    q0 = check_vector(q0, n, "q0")
+    qd0 = check_vector(qd0, n, "qd0")
+    t_final = check_positive(t_final, "t_final")
+    method = _method(method, src.stiff)
+    rtol, atol = _tolerances(method, rtol, atol)
+    fixed = method in FIXED_STEP_METHODS
+    if dt is not None:
+        dt = check_positive(dt, "dt")
+    t_eval = _check_t_eval(t_eval, t_final, fixed, dt, method)
+    if fixed and dt is None:
+        dt = src.dt if src.dt is not None else DEFAULT_DT
+    max_steps = int(max_steps)
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
+    if runaway_speed is not None:
+        runaway_speed = check_positive(runaway_speed, "runaway_speed")
+    if wall_time_limit is not None:
+        wall_time_limit = check_positive(wall_time_limit, "wall_time_limit")
+    if fixed and t_final / dt > max_steps:
+        raise ValueError(f"t_final = {t_final:g} s at dt = {dt:g} s takes {t_final / dt:.3g} steps, more than "
+                         f"max_steps = {max_steps}; raise max_steps (or dt) for such a run")
+    if fixed and src.dt is not None:
+        ratio = src.dt / dt
+        if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1) or round(ratio) < 1:
+            raise ValueError(f"dt = {dt!r} must divide the controller sample period {src.dt!r} s")
+    return _Options(q0, qd0, t_final, method, fixed, rtol, atol, dt, t_eval, _energy_bound(energy_bound),
+                    max_steps, runaway_speed, wall_time_limit)
 
 
-class _Budget:
-    """The step budget and the optional wall-clock limit of one run, and the runaway speed."""
-
-    def __init__(self, max_steps, wall_time_limit, runaway_speed, t_final):
-        self.max_steps = max_steps
-        self.steps = 0
-        self.wall_limit = wall_time_limit
-        self.wall0 = _time.perf_counter()
-        self.speed = runaway_speed
-        self.min_step = 1e-12 * max(t_final, 1.0)
-        self.t_final = t_final
-
-    def step(self, t, more=True):
-        """Count one step that ended at t (recorded); stop when the budget is used up and more are needed."""
-        self.steps += 1
-        if self.steps >= self.max_steps and more:
-            raise _Stop(t, -1, f"the step budget max_steps = {self.max_steps} was used up at t = {t:.6g} s "
-                               "(raise max_steps for a longer run)")
-        if self.wall_limit is not None and self.steps % 64 == 0 \
-                and _time.perf_counter() - self.wall0 > self.wall_limit:
-            raise _Stop(t, -1, f"wall_time_limit = {self.wall_limit:g} s reached at t = {t:.6g} s")
+def _stop_events(opts: _Options, E0: float, stop_when) -> tuple[list, list]:
+    """The run's stop conditions: (checked before a step is kept, checked after), in the order they are tried."""
+    before = [events.NonFinite()]
+    if opts.runaway_speed is not None:
+        before.append(events.Runaway(opts.runaway_speed))
+    if opts.energy_bound is not None:
+        before.append(events.EnergyBound(opts.energy_bound, E0))
+    if not opts.fixed:
+        before.append(events.StepCollapse(1e-12 * max(opts.t_final, 1.0), opts.method))
+    after = [events.StopWhen(stop_when)] if stop_when is not None else []
+    after.append(events.StepBudget(opts.max_steps))
+    if opts.wall_time_limit is not None:
+        after.append(events.WallClock(opts.wall_time_limit))
+    return before, after
 
 
 def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, atol=None, dt=None,
@@ -462,266 +491,265 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     """
     plant0 = Plant(robot, dynamics)
     robot = plant0.robot
-    n = robot.n
-    q0 = check_vector(q0, n, "q0")
-    qd0 = check_vector(qd0, n, "qd0")
-    t_final = check_positive(t_final, "t_final")
-    src = TorqueSource(torque, n)
-    method = _method(method, src.stiff)
-    rtol, atol = _tolerances(method, rtol, atol)
-    fixed = method in FIXED_STEP_METHODS
-    if dt is not None:
-        dt = check_positive(dt, "dt")
-    if t_eval is not None:
-        if not fixed and dt is not None:
-            raise ValueError(f"give either dt (output spacing) or t_eval for method {method!r}, not both")
-        t_eval = np.asarray(t_eval, dtype=float).ravel()
-        if t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0) \
-                or t_eval[0] < 0 or t_eval[-1] > t_final * (1 + 1e-12):
-            raise ValueError(f"t_eval must be strictly increasing inside [0, t_final = {t_final:g}] s; got {t_eval!r}")
-    elif not fixed and dt is not None:
-        t_eval = np.arange(0.0, t_final * (1 + 1e-12), dt)
-        t_eval = np.minimum(t_eval, t_final)
-    if fixed and dt is None:
-        dt = src.dt if src.dt is not None else DEFAULT_DT
-    max_steps = int(max_steps)
-    if max_steps < 1:
-        raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
-    if runaway_speed is not None:
-        runaway_speed = check_positive(runaway_speed, "runaway_speed")
-    if wall_time_limit is not None:
-        wall_time_limit = check_positive(wall_time_limit, "wall_time_limit")
-    if fixed and t_final / dt > max_steps:
-        raise ValueError(f"t_final = {t_final:g} s at dt = {dt:g} s takes {t_final / dt:.3g} steps, more than "
-                         f"max_steps = {max_steps}; raise max_steps (or dt) for such a run")
-    if fixed and src.dt is not None:
-        ratio = src.dt / dt
-        if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1) or round(ratio) < 1:
-            raise ValueError(f"dt = {dt!r} must divide the controller sample period {src.dt!r} s")
-    if energy_bound is None:
-        bound = None
-    elif np.ndim(energy_bound) == 0:
-        width = float(energy_bound)
-        if not width > 0:
-            raise ValueError(f"energy_bound must be a positive float [J] or a pair (lo, hi); got {energy_bound!r}")
-        bound = lambda E0: (E0 - width, E0 + width)  # noqa: E731
-    else:
-        lo, hi = (float(v) for v in energy_bound)
-        if not lo < hi:
-            raise ValueError(f"energy_bound must be a positive float [J] or a pair (lo, hi); got {energy_bound!r}")
-        bound = lambda E0: (lo, hi)  # noqa: E731
-    changes = _plant_changes(plant_changes, robot, t_final, dynamics)
-
-    # breakpoints: plant switches, sample instants (and t_eval for fixed-step methods)
-    breaks = {0.0, t_final}
-    breaks.update(ts for ts, _ in changes)
-    n_samples = 0
-    if src.dt is not None:
-        n_samples = max(1, math.ceil(t_final / src.dt - 1e-9))
-        breaks.update(k * src.dt for k in range(n_samples))
-    if fixed and t_eval is not None:
-        breaks.update(float(t) for t in t_eval)
-    breaks = np.array(sorted(breaks))
-    breaks = breaks[np.concatenate([[True], np.diff(breaks) > 1e-12 * max(t_final, 1.0)])]
-    breaks[-1] = t_final
-    sample_times = np.arange(n_samples) * src.dt if src.dt is not None else np.zeros(0)
-
-    rec = _Recorder()
-    if t_eval is None or t_eval[0] == 0.0:
-        rec.add(0.0, q0, qd0)
-    eval_pos = 1 if (t_eval is not None and t_eval[0] == 0.0) else 0
-    E0 = float(sum(plant0.energies(q0, qd0)))
-    controller_states, tau_samples = [], []
-    state = src.controller.initial_state() if (src.controller is not None and
-                                               hasattr(src.controller, "initial_state")) else None
-    if src.dt is not None:
-        controller_states.append(state)
-    counter = [0]      # forward-dynamics evaluations, kept when a run stops early
-    status, message, t_stop = 0, "reached t_final", None
-    switch_times, plants = [], [(0.0, robot)]
-    models = [plant0.model]
-    plant = plant0
-    q, qd = q0.copy(), qd0.copy()
-    held = None
-    sample_k = 0
-    bar = Progress(progress, t_final)
-    budget = _Budget(max_steps, wall_time_limit, runaway_speed, t_final)
-    wall0 = _time.perf_counter()
-
-    try:
-        for a, b in zip(breaks[:-1], breaks[1:]):
-            # plant switch at a?
-            while changes and abs(changes[0][0] - a) <= 1e-12 * max(t_final, 1.0):
-                ts, plant = changes.pop(0)
-                switch_times.append(ts)
-                plants.append((ts, plant.robot))
-                models.append(plant.model)
-            # sample at a?
-            if sample_k < n_samples and abs(sample_times[sample_k] - a) <= 1e-12 * max(t_final, 1.0):
-                held = src.call(src.controller.output, a, q, qd, state)
-                tau_samples.append(held)
-                _finite_check(a, held, held)
-                if hasattr(src.controller, "update"):
-                    state = src.call_update(a, q, qd, state)
-                controller_states.append(state)
-                sample_k += 1
-            if held is not None:
-                tau_fn = (lambda held_: (lambda t, q_, qd_: held_))(held)
-            elif src.kind == "controller":
-                tau_fn = (lambda t, q_, qd_: src.continuous(t, q_, qd_, None))
-            else:
-                tau_fn = src.continuous
-            if fixed:
-                q, qd = _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec,
-                                       t_eval is None, bound, E0, bar, midpoint_tol, counter, stop_when, budget)
-                if t_eval is not None and eval_pos < len(t_eval) and abs(t_eval[eval_pos] - b) <= 1e-9 * max(dt, 1e-300) + 1e-12 * t_final:
-                    rec.add(t_eval[eval_pos], q, qd)
-                    eval_pos += 1
-            else:
-                q, qd, eval_pos = _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec,
-                                                    t_eval, eval_pos, bound, E0, bar, counter, stop_when, budget)
-    except _Stop as stop:
-        status, message, t_stop = stop.status, stop.message, stop.t
-    finally:
-        bar.close()
-    wall = _time.perf_counter() - wall0
-
-    t_out = np.array(rec.t)
-    Q = np.array(rec.q).reshape(-1, n)
-    QD = np.array(rec.qd).reshape(-1, n)
-    # torque and energies row by row with the plant active at each time (right-continuous)
-    starts = np.array([p[0] for p in plants])
-    idx = np.searchsorted(starts, t_out, side="right") - 1 if len(t_out) else np.zeros(0, int)
-    tau_samples_arr = np.array(tau_samples).reshape(-1, n)
-    if len(t_out) == 0:
-        TAU = np.zeros((0, n))
-    elif src.dt is not None:
-        k = np.clip(np.searchsorted(sample_times[:len(tau_samples_arr)], t_out + 1e-12 * max(t_final, 1.0),
-                                    side="right") - 1, 0, max(len(tau_samples_arr) - 1, 0))
-        TAU = tau_samples_arr[k] if len(tau_samples_arr) else np.zeros((len(t_out), n))
-    elif src.kind in ("zero", "constant"):
-        TAU = np.tile(src._const, (len(t_out), 1))
-    else:
-        TAU = np.array([src.continuous(t_out[i], Q[i], QD[i], None) for i in range(len(t_out))]).reshape(-1, n)
-    K = np.empty(len(t_out))
-    P = np.empty(len(t_out))
-    FR = np.zeros((len(t_out), n))
-    for j, model in enumerate(models):
-        rows = idx == j
-        if np.any(rows):
-            K[rows] = model.kinetic_energy(Q[rows], QD[rows])
-            P[rows] = model.potential_energy(Q[rows])
-            FR[rows] = model.friction_torque(QD[rows])
-    events = {"plant_change": np.array(switch_times), "stop": np.array([] if t_stop is None else [t_stop])}
-    return SimulationResult(t=t_out, q=Q, qd=QD, tau=TAU, kinetic=K, potential=P, success=status >= 0,
-                            status=status, message=message, nfev=int(counter[0]), method=method, t_events=events,
-                            plants=tuple(plants), controller_states=controller_states,
-                            t_samples=sample_times[:len(tau_samples)], tau_samples=tau_samples_arr,
-                            rtol=rtol, atol=atol, dt=dt, wall_time=wall, friction=FR)
+    src_checks = (check_vector(q0, robot.n, "q0"), check_vector(qd0, robot.n, "qd0"),
+                  check_positive(t_final, "t_final"))          # these first: their errors come first
+    src = TorqueSource(torque, robot.n)
+    opts = _options(robot.n, src, *src_checks, method, rtol, atol, dt, t_eval, energy_bound, max_steps,
+                    runaway_speed, wall_time_limit)
+    changes = _plant_changes(plant_changes, robot, opts.t_final, dynamics)
+    return _Run(plant0, src, opts, changes, stop_when, progress, midpoint_tol).run()
 
 
-def _fixed_segment(method, plant, tau_fn, a, b, q, qd, dt, rec, record_steps, bound, E0, bar, midpoint_tol, counter,
-                   stop_when, budget):
-    L = b - a
-    ratio = L / dt
-    nsteps = max(1, int(round(ratio)) if abs(ratio - round(ratio)) < 1e-6 else math.ceil(ratio))
-    h = L / nsteps
-    if method == "midpoint":
-        def step(t, q_, qd_, h=h):
-            return midpoint_step(plant, tau_fn, t, q_, qd_, h, tol=midpoint_tol)
-    else:
-        stepper = STEPPERS[method]
+class _Run:
+    """One run of :func:`simulate`: its segments (between plant changes and controller samples), what it
+    records, and its stop conditions (:mod:`course_lib.events`), checked after every step."""
+
+    def __init__(self, plant0, src, opts: _Options, changes, stop_when, progress, midpoint_tol):
+        self.src, self.opts, self.changes, self.midpoint_tol = src, opts, list(changes), midpoint_tol
+        self.plant, self.n = plant0, plant0.robot.n
+        self.rec = _Recorder()
+        if opts.t_eval is None or opts.t_eval[0] == 0.0:
+            self.rec.add(0.0, opts.q0, opts.qd0)
+        self.eval_pos = 1 if (opts.t_eval is not None and opts.t_eval[0] == 0.0) else 0
+        self.E0 = float(sum(plant0.energies(opts.q0, opts.qd0)))
+        controller = src.controller
+        self.state = controller.initial_state() if (controller is not None and
+                                                    hasattr(controller, "initial_state")) else None
+        self.controller_states = [self.state] if src.dt is not None else []
+        self.tau_samples, self.held, self.sample_k = [], None, 0
+        self.nfev = 0                   # forward-dynamics evaluations, kept when a run stops early
+        self.switch_times, self.plants, self.models = [], [(0.0, plant0.robot)], [plant0.model]
+        self.q, self.qd = opts.q0.copy(), opts.qd0.copy()
+        self.breaks, self.sample_times = self._breakpoints()
+        self.bar = Progress(progress, opts.t_final)
+        self.before, self.after = _stop_events(opts, self.E0, stop_when)
+
+    def _breakpoints(self):
+        """The segments' ends (plant switches, sample instants, a fixed-step run's t_eval) and the sample times."""
+        opts, dt = self.opts, self.src.dt
+        breaks = {0.0, opts.t_final}
+        breaks.update(ts for ts, _ in self.changes)
+        n_samples = max(1, math.ceil(opts.t_final / dt - 1e-9)) if dt is not None else 0
+        breaks.update(k * dt for k in range(n_samples))
+        if opts.fixed and opts.t_eval is not None:
+            breaks.update(float(t) for t in opts.t_eval)
+        breaks = np.array(sorted(breaks))
+        breaks = breaks[np.concatenate([[True], np.diff(breaks) > 1e-12 * max(opts.t_final, 1.0)])]
+        breaks[-1] = opts.t_final
+        return breaks, (np.arange(n_samples) * dt if dt is not None else np.zeros(0))
+
+    def run(self) -> SimulationResult:
+        status, message, t_stop = 0, "reached t_final", None
+        wall0 = _time.perf_counter()
+        try:
+            for a, b in zip(self.breaks[:-1], self.breaks[1:]):
+                tau_fn = self._segment_start(a)
+                if self.opts.fixed:
+                    self._fixed_segment(tau_fn, a, b)
+                else:
+                    self._adaptive_segment(tau_fn, a, b)
+        except _Stop as stop:
+            status, message, t_stop = stop.status, stop.message, stop.t
+        finally:
+            self.bar.close()
+        return self._result(status, message, t_stop, _time.perf_counter() - wall0)
+
+    def _segment_start(self, a):
+        """Switch the plant and sample the controller when due at ``a``; the torque function of the segment."""
+        tol, src = 1e-12 * max(self.opts.t_final, 1.0), self.src
+        while self.changes and abs(self.changes[0][0] - a) <= tol:
+            ts, self.plant = self.changes.pop(0)
+            self.switch_times.append(ts)
+            self.plants.append((ts, self.plant.robot))
+            self.models.append(self.plant.model)
+        if self.sample_k < len(self.sample_times) and abs(self.sample_times[self.sample_k] - a) <= tol:
+            self.held = src.call(src.controller.output, a, self.q, self.qd, self.state)
+            self.tau_samples.append(self.held)
+            self._check([events.NonFinite()], events.Step(a, a, self.held, self.held))
+            if hasattr(src.controller, "update"):
+                self.state = src.call_update(a, self.q, self.qd, self.state)
+            self.controller_states.append(self.state)
+            self.sample_k += 1
+        if self.held is not None:
+            held = self.held
+            return lambda t, q_, qd_: held
+        if src.kind == "controller":
+            return lambda t, q_, qd_: src.continuous(t, q_, qd_, None)
+        return src.continuous
+
+    def _check(self, stop_events, step) -> None:
+        """End the run (``_Stop``) at the first of ``stop_events`` that fires on ``step``."""
+        for ev in stop_events:
+            fired = ev.check(step)
+            if fired is not None:
+                if fired.q is not None:          # a located stop replaces the step's end in the record
+                    self.rec.replace_tail(fired.t, fired.q, fired.qd)
+                raise _Stop(fired.t, ev.status, fired.message)
+
+    def _stepper(self, tau_fn, h):
+        """``step(t, q, qd, h) -> (q, qd, nfev)`` of the fixed-step method on the current plant."""
+        plant = self.plant
+        if self.opts.method == "midpoint":
+            def step(t, q_, qd_, h=h):
+                return midpoint_step(plant, tau_fn, t, q_, qd_, h, tol=self.midpoint_tol)
+            return step
+        stepper = STEPPERS[self.opts.method]
 
         def accel(t, q_, qd_):
             return plant.forward_dynamics(q_, qd_, tau_fn(t, q_, qd_))
 
         def step(t, q_, qd_, h=h):
             return stepper(accel, t, q_, qd_, h)
-    for k in range(nsteps):
-        t = a + k * h
-        t1 = b if k == nsteps - 1 else a + (k + 1) * h
-        try:
-            with np.errstate(all="ignore"):
-                q1, qd1, nf = step(t, q, qd)
-        except (MidpointDidNotConverge, np.linalg.LinAlgError) as err:
-            raise _Stop(t, -1, f"integrator failed at t = {t:.6g} s: {err}") from None
-        counter[0] += nf
-        _finite_check(t1, q1, qd1, plant, budget.speed)
-        _energy_check(bound, E0, plant, q1, qd1, t1)
-        q_prev, qd_prev = q, qd
-        q, qd = q1, qd1
-        if record_steps:
-            rec.add(t1, q, qd)
-        bar.update(t1)
-        if stop_when is not None:
-            def partial(s_, t=t, q0=q_prev, qd0=qd_prev):     # the same method, a shorter step from t
+        return step
+
+    def _fixed_segment(self, tau_fn, a, b):
+        opts = self.opts
+        ratio = (b - a) / opts.dt
+        nsteps = max(1, int(round(ratio)) if abs(ratio - round(ratio)) < 1e-6 else math.ceil(ratio))
+        h = (b - a) / nsteps
+        step = self._stepper(tau_fn, h)
+        for k in range(nsteps):
+            t = a + k * h
+            t1 = b if k == nsteps - 1 else a + (k + 1) * h
+            try:
+                with np.errstate(all="ignore"):
+                    q1, qd1, nf = step(t, self.q, self.qd)
+            except (MidpointDidNotConverge, np.linalg.LinAlgError) as err:
+                raise _Stop(t, -1, f"integrator failed at t = {t:.6g} s: {err}") from None
+            self.nfev += nf
+
+            def partial(s_, t=t, q0=self.q, qd0=self.qd):     # the same method, a shorter step from t
                 with np.errstate(all="ignore"):
                     return step(t, q0, qd0, s_ - t)[:2] if s_ > t else (q0, qd0)
-            _stop_check(stop_when, t, t1, q, qd, rec, partial)
-        budget.step(t1, more=t1 < budget.t_final)
-    return q, qd
+            done = events.Step(t, t1, q1, qd1, self.plant, None, t1 < opts.t_final, partial)
+            self._check(self.before, done)
+            self.q, self.qd = q1, qd1
+            if opts.t_eval is None:
+                self.rec.add(t1, q1, qd1)
+            self.bar.update(t1)
+            self._check(self.after, done)
+        t_eval = opts.t_eval
+        if t_eval is not None and self.eval_pos < len(t_eval) and \
+                abs(t_eval[self.eval_pos] - b) <= 1e-9 * max(opts.dt, 1e-300) + 1e-12 * opts.t_final:
+            self.rec.add(t_eval[self.eval_pos], self.q, self.qd)
+            self.eval_pos += 1
 
+    def _solver(self, tau_fn, a, b):
+        """The scipy solver of one adaptive segment, started from the current state."""
+        n, plant = self.n, self.plant
 
-def _adaptive_segment(method, plant, tau_fn, a, b, q, qd, rtol, atol, rec, t_eval, eval_pos, bound, E0, bar, counter,
-                      stop_when, budget):
-    n = q.size
+        def fun(t, y):
+            self.nfev += 1
+            qq, vv = y[:n], y[n:]
+            return np.concatenate([vv, plant.forward_dynamics(qq, vv, tau_fn(t, qq, vv))])
 
-    def fun(t, y):
-        counter[0] += 1
-        qq, vv = y[:n], y[n:]
-        return np.concatenate([vv, plant.forward_dynamics(qq, vv, tau_fn(t, qq, vv))])
+        with np.errstate(all="ignore"):
+            solver = getattr(_si, self.opts.method)(fun, a, np.concatenate([self.q, self.qd]), b,
+                                                    rtol=self.opts.rtol, atol=self.opts.atol)
+        f0 = getattr(solver, "f", None)
+        if f0 is not None and not np.all(np.isfinite(f0)):
+            # scipy's first step size from a non-finite derivative is NaN, and its step loop then never ends
+            raise _Stop(a, -1, f"the dynamics are undefined at the start of the run or segment, t = {a:.6g} s"
+                               f"{events.failure_reason(plant)}")
+        return solver
 
-    y0 = np.concatenate([q, qd])
-    with np.errstate(all="ignore"):
-        solver = getattr(_si, method)(fun, a, y0, b, rtol=rtol, atol=atol)
-    f0 = getattr(solver, "f", None)
-    if f0 is not None and not np.all(np.isfinite(f0)):
-        # scipy's first step size from a non-finite derivative is NaN, and its step loop then never ends
-        raise _Stop(a, -1, f"the dynamics are undefined at the start of the run or segment, t = {a:.6g} s"
-                           f"{_reason(plant)}")
-    while solver.status == "running":
-        t_old = solver.t
+    def _solver_step(self, solver):
+        method, t_old = self.opts.method, solver.t
         with np.errstate(all="ignore"):
             try:
                 msg = solver.step()
             except (TorqueShapeError, TorqueFunctionError):
                 raise
             except (np.linalg.LinAlgError, ValueError) as err:   # e.g. a non-finite Jacobian in Radau/BDF
-                raise _Stop(t_old, -1,
-                            f"integrator {method} failed at t = {t_old:.6g} s: {err}{_reason(plant)}") from None
+                raise _Stop(t_old, -1, f"integrator {method} failed at t = {t_old:.6g} s: "
+                                       f"{err}{events.failure_reason(self.plant)}") from None
         if solver.status == "failed":
-            raise _Stop(solver.t, -1, f"integrator {method} failed at t = {solver.t:.6g} s: {msg}{_reason(plant)}")
-        y = solver.y
-        _finite_check(solver.t, y[:n], y[n:], plant, budget.speed)
-        _energy_check(bound, E0, plant, y[:n], y[n:], solver.t)
-        if solver.status == "running" and solver.step_size is not None and solver.step_size < budget.min_step:
-            raise _Stop(solver.t, -1, f"the step size of {method} collapsed to {solver.step_size:.3g} s at "
-                                      f"t = {solver.t:.6g} s (a runaway or a singularity of the dynamics)")
-        if t_eval is None:
-            rec.add(solver.t, y[:n], y[n:])
-        else:
-            dense = None
-            while eval_pos < len(t_eval) and t_eval[eval_pos] <= solver.t * (1 + 1e-14) + 1e-300:
-                te = t_eval[eval_pos]
-                if te >= solver.t:
-                    ye = y
-                else:
-                    if dense is None:
-                        dense = solver.dense_output()
-                    ye = dense(te)
-                rec.add(te, ye[:n], ye[n:])
-                eval_pos += 1
-        bar.update(solver.t)
-        if stop_when is not None:
-            dense_step = solver.dense_output()
+            raise _Stop(solver.t, -1, f"integrator {method} failed at t = {solver.t:.6g} s: "
+                                      f"{msg}{events.failure_reason(self.plant)}")
 
-            def dense_state(s_, d=dense_step):
-                ys = d(s_)
-                return ys[:n], ys[n:]
-            _stop_check(stop_when, t_old, solver.t, y[:n], y[n:], rec, dense_state)
-        budget.step(solver.t, more=solver.t < budget.t_final)
-    y = solver.y
-    return y[:n].copy(), y[n:].copy(), eval_pos
+    def _adaptive_segment(self, tau_fn, a, b):
+        n, solver = self.n, self._solver(tau_fn, a, b)
+        while solver.status == "running":
+            t_old = solver.t
+            self._solver_step(solver)
+            y = solver.y
+            done = events.Step(t_old, solver.t, y[:n], y[n:], self.plant,
+                               solver.step_size if solver.status == "running" else None,
+                               solver.t < self.opts.t_final, _dense_state(solver, n))
+            self._check(self.before, done)
+            self._record_adaptive(solver, y)
+            self.bar.update(solver.t)
+            self._check(self.after, done)
+        self.q, self.qd = solver.y[:n].copy(), solver.y[n:].copy()
+
+    def _record_adaptive(self, solver, y):
+        """Record an adaptive step's end, or the output times it passed (from its dense output)."""
+        n, t_eval = self.n, self.opts.t_eval
+        if t_eval is None:
+            self.rec.add(solver.t, y[:n], y[n:])
+            return
+        dense = None
+        while self.eval_pos < len(t_eval) and t_eval[self.eval_pos] <= solver.t * (1 + 1e-14) + 1e-300:
+            te = t_eval[self.eval_pos]
+            if te >= solver.t:
+                ye = y
+            else:
+                if dense is None:
+                    dense = solver.dense_output()
+                ye = dense(te)
+            self.rec.add(te, ye[:n], ye[n:])
+            self.eval_pos += 1
+
+    def _torques(self, t_out, Q, QD):
+        """The applied torque at each output time (a held torque right-continuous at its sample instant)."""
+        src, n, t_final = self.src, self.n, self.opts.t_final
+        tau_samples = np.array(self.tau_samples).reshape(-1, n)
+        if len(t_out) == 0:
+            return np.zeros((0, n))
+        if src.dt is not None:
+            k = np.clip(np.searchsorted(self.sample_times[:len(tau_samples)], t_out + 1e-12 * max(t_final, 1.0),
+                                        side="right") - 1, 0, max(len(tau_samples) - 1, 0))
+            return tau_samples[k] if len(tau_samples) else np.zeros((len(t_out), n))
+        if src.kind in ("zero", "constant"):
+            return np.tile(src.constant, (len(t_out), 1))
+        return np.array([src.continuous(t_out[i], Q[i], QD[i], None) for i in range(len(t_out))]).reshape(-1, n)
+
+    def _result(self, status, message, t_stop, wall) -> SimulationResult:
+        n = self.n
+        t_out = np.array(self.rec.t)
+        Q = np.array(self.rec.q).reshape(-1, n)
+        QD = np.array(self.rec.qd).reshape(-1, n)
+        # energies and friction row by row with the plant active at each time (right-continuous)
+        starts = np.array([p[0] for p in self.plants])
+        idx = np.searchsorted(starts, t_out, side="right") - 1 if len(t_out) else np.zeros(0, int)
+        K, P, FR = np.empty(len(t_out)), np.empty(len(t_out)), np.zeros((len(t_out), n))
+        for j, model in enumerate(self.models):
+            rows = idx == j
+            if np.any(rows):
+                K[rows] = model.kinetic_energy(Q[rows], QD[rows])
+                P[rows] = model.potential_energy(Q[rows])
+                FR[rows] = model.friction_torque(QD[rows])
+        stops = np.array([] if t_stop is None else [t_stop])
+        return SimulationResult(t=t_out, q=Q, qd=QD, tau=self._torques(t_out, Q, QD), kinetic=K, potential=P,
+                                success=status >= 0, status=status, message=message, nfev=int(self.nfev),
+                                method=self.opts.method,
+                                t_events={"plant_change": np.array(self.switch_times), "stop": stops},
+                                plants=tuple(self.plants), controller_states=self.controller_states,
+                                t_samples=self.sample_times[:len(self.tau_samples)],
+                                tau_samples=np.array(self.tau_samples).reshape(-1, n), rtol=self.opts.rtol,
+                                atol=self.opts.atol, dt=self.opts.dt, wall_time=wall, friction=FR)
+
+
+def _dense_state(solver, n):
+    """``s -> (q, qd)`` inside the solver's last step, from its dense output (made on first use)."""
+    made = []
+
+    def state_at(s):
+        if not made:
+            made.append(solver.dense_output())
+        ys = made[0](s)
+        return ys[:n], ys[n:]
+    return state_at
 
 
 # Many initial states at once: course_lib.batch (kept importable from here).

@@ -69,6 +69,11 @@ class TorqueSource:
             self.kind = "constant"
             self._const = c
 
+    @property
+    def constant(self) -> np.ndarray:
+        """The torque [N m] of a zero or constant source."""
+        return self._const
+
     def _what(self):
         return "controller output" if self.kind == "controller" else "torque function"
 

@@ -537,3 +537,37 @@ def test_a_run_that_starts_where_the_dynamics_are_undefined_stops_and_says_where
     assert res.status == -1 and not res.success
     assert "singular at q = [0.3, 0.0] rad" in res.message, res.message
     assert res.t[-1] <= 1e-3
+
+
+def test_stop_conditions_are_event_objects():
+    """scipy's pattern: every stop condition is an object with .terminal and the status it ends the run with."""
+    from course_lib import events
+
+    kinds = {events.NonFinite: -1, events.Runaway: -1, events.EnergyBound: -1, events.StepCollapse: -1,
+             events.StepBudget: -1, events.WallClock: -1, events.StopWhen: 1}
+    for cls, status in kinds.items():
+        assert issubclass(cls, events.StopEvent) and cls.terminal and cls.status == status, cls
+    robot = load_robot("planar_2r")
+    res = simulate(robot, [0.5, 0.0], [0.0, 0.0], 1.0, method="rk4", dt=1e-3, stop_when=lambda t, q, qd: q[0] < 0.3)
+    step_ended = res.t[-1]
+    assert res.status == 1 and res.success and abs(res.q[-1, 0] - 0.3) < 1e-9, res.message
+    assert res.t_events["stop"][0] == step_ended
+
+
+def test_no_function_of_the_driver_is_long():
+    """simulate is a run object of short methods: no function of simulate.py or events.py has more than 80
+    lines of code (its docstring not counted)."""
+    import ast
+    from pathlib import Path
+
+    import course_lib
+
+    root = Path(course_lib.__file__).parent
+    for name in ("simulate.py", "events.py"):
+        for node in ast.walk(ast.parse((root / name).read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                body = node.body
+                if len(body) > 1 and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                    body = body[1:]
+                lines = body[-1].end_lineno - body[0].lineno + 1
+                assert lines <= 80, f"{name}: {node.name} has {lines} lines of code"
