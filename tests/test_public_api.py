@@ -13,7 +13,7 @@ MODULES = ["course_lib.robot", "course_lib.urdf", "course_lib.kinematics", "cour
            "course_lib.trajectories", "course_lib.controllers", "course_lib.adaptive", "course_lib.identification",
            "course_lib.grading", "course_lib.grading.sandbox", "course_lib.grading.grader", "course_lib.grading.notebook",
            "course_lib.grading.answers", "course_lib.grading.classroom", "course_lib.grading.runner",
-           "course_lib.grading.lifetime", "course_lib.grading.memory_cgroup",
+           "course_lib.grading.lifetime", "course_lib.grading.memory_cgroup", "course_lib.grading.dataflow",
            "course_lib.exercises", "course_lib.viz", "course_lib.widgets",
            "course_lib.model", "course_lib.reference", "course_lib.estimation", "course_lib.resources",
            "course_lib.plant", "course_lib.sources", "course_lib.batch", "course_lib.random_robot",
