@@ -169,3 +169,23 @@ def test_course_demo_cells_change_no_answer(tmp_path):
     for ref, skipped, kept in zip(refs, got[::2], got[1::2]):
         assert skipped == kept, f"{ref.name}: a demo cell changes an answer"
         assert "'hidden'" in skipped or not any(e.hidden for e in ref.exercises.values())
+
+
+def test_a_given_cell_that_raises_is_named_by_its_place_in_the_release(tmp_path):
+    """The demo cells are skipped, but the message counts them: it names the cell as the student's
+    notebook has it (its code cells from 1: setup 1, demo 2, exercise 3, check 4, (the hidden check is not
+    there), demo 5, the raising cell 6)."""
+    nb = _notebook()
+    nb.cells.append(_cell("print(np.mean(data))", DEMO_TAG))
+    nb.cells.append(_cell("raise ValueError('a given cell failed')"))
+    nb.cells.append(_cell(EX.replace("ex00_1", "ex00_2").replace("`f(v)`", "`f2(v)`").replace("def f(", "def f2("),
+                          "exercise"))
+    nb.cells.append(_cell(CHECK.replace("ex00_1", "ex00_2").replace("f(data)", "f2(data)"), "check"))
+    ref_dir = tmp_path / "ref"
+    toys.write(nb, ref_dir / toys.NAME)
+    ref = read_reference(ref_dir / toys.NAME)
+    from course_lib.grading.runner import SessionConfig, fresh_workdir, run_notebook
+
+    run = run_notebook(ref, {c.exercise: c.source for c in ref.cells if c.role == "exercise"}, fresh_workdir(tmp_path),
+                       SessionConfig(sandbox=False, cell_timeout=60))
+    assert run.given_errors == ["given code cell 6 (after exercise ex00_1) raised ValueError: a given cell failed"]

@@ -155,7 +155,7 @@ def test_typical_wrong_answers_fail_without_revealing_the_answer(grader, folders
             assert e.reason.startswith(HIDDEN_WRONG), f"{ex_id} ({mistake}): {e.reason}"
         assert e.reason, ex_id
         text = e.reason + " " + e.hint
-        for payload in grader._expected[e.notebook]["visible"][ex_id]:
+        for payload in grader.expected(e.notebook)["visible"][ex_id]:
             for number in _numbers(payload):
                 assert number not in text, f"{ex_id}: the message {text!r} reveals {number}"
 
@@ -246,7 +246,7 @@ def _typed_in(tmp_path, visible):
 def test_a_typed_constant_passes_the_check_but_fails_the_hidden_one(grader, folders, tmp_path):
     """Each function of TYPED_IN returning its check's visible answer as a constant is right on the check's input
     and wrong on the hidden ones, so it fails with that reason; the notebooks' other exercises still pass."""
-    visible = {name: grader._expected[name]["visible"] for name in TYPED_IN if name in grader._expected}
+    visible = {name: grader.expected(name)["visible"] for name in TYPED_IN if grader.expected(name)["visible"]}
     typed_dir, typed = _typed_in(tmp_path, visible)
     if not typed:
         pytest.skip("COURSE_TEST_NOTEBOOKS leaves out every notebook of TYPED_IN")

@@ -403,7 +403,7 @@ def grade_class(class_dir, gradebook, *, reference_dir, jobs: int | None = None,
         except OSError as exc:
             failed[sid] = f"cannot be read ({exc})"
             continue
-        sig = hashlib.sha256(f"{digest}:{ref_digest}:{grader.secret}:{grader._fingerprint}".encode()).hexdigest()
+        sig = hashlib.sha256(f"{digest}:{ref_digest}:{grader.secret}:{grader.fingerprint}".encode()).hexdigest()
         if not force and state.exists():
             try:
                 data = json.loads(state.read_text())

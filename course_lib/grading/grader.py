@@ -371,6 +371,17 @@ class Grader:
         self._ref_locks = {r.name: threading.Lock() for r in self.references}
         self.comparer = _answers.Comparer(timeout=compare_timeout, memory=compare_memory)
 
+    @property
+    def fingerprint(self) -> str:
+        """A digest of course_lib's code: a cached trusted run or a gradebook row made by other code is not reused."""
+        return self._fingerprint
+
+    def expected(self, notebook: str) -> dict:
+        """What the trusted run of the reference ``notebook`` handed over, once it ran (:meth:`prepare`):
+        ``{"visible": {id: [payload, ...]}, "hidden": {id: {seed: [payload, ...]}}}``, empty before."""
+        got = self._expected.get(notebook)
+        return got if got is not None else {"visible": {}, "hidden": {}}
+
     # ---- trusted runs -----------------------------------------------------------------------------
     def _answer_seeds(self, ref: Reference, student: str, answers: dict, folder=None) -> dict:
         """Exercise id -> the hidden seed of this student's submission (its exercise cells, side files)."""

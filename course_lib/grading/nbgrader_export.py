@@ -102,7 +102,7 @@ def export_nbgrader(out_dir, src_dir=None, *, course_id: str = "robot-dynamics",
             grader.prepare([EXPORT_STUDENT])
         notebooks = []
         for ref in grader.references:
-            expected = grader._expected.get(ref.name, {"visible": {}, "hidden": {}})
+            expected = grader.expected(ref.name)
             nb = copy.deepcopy(ref.nb)
             cells_out = []
             n_checks: dict = {}

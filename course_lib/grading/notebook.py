@@ -38,7 +38,8 @@ from ..exercises import (RUN_PAST_TAG, forbidden_names, parse_exercise, stored_c
                          strip_solution)
 
 __all__ = ["Exercise", "RefCell", "Reference", "Submission", "NotebookError", "read_reference",
-           "read_submission", "rebuild", "release_notebook", "static_scan", "ROLE_TAGS", "DEMO_TAG"]
+           "read_submission", "rebuild", "release_notebook", "release_code_cell", "static_scan", "ROLE_TAGS",
+           "DEMO_TAG"]
 
 ROLE_TAGS = ("exercise", "answer", "check", "hidden", "instructor", "rubric", "wrong")
 #: The tag of a given code cell that no grade depends on: the grader skips it (see the module's text).
@@ -321,6 +322,13 @@ class RunCell:
     exercise: str | None
     demo: bool = False
     index: int | None = None        # the cell's index in the reference notebook
+
+
+def release_code_cell(reference: Reference, index: int) -> int:
+    """The position (from 1) of the reference's cell ``index`` among the code cells of the student's release
+    (its given, exercise and check cells, demo cells included): how a message names a given cell."""
+    return sum(1 for c in reference.cells[:index + 1]
+               if c.cell_type == "code" and c.role in ("given", "exercise", "check"))
 
 
 def _demo_reader(cells: list) -> tuple | None:

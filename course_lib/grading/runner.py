@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..exercises import HANDOVER_MIME
-from .notebook import Reference, rebuild
+from .notebook import Reference, rebuild, release_code_cell
 
 __all__ = ["NotebookRun", "run_notebook", "SessionConfig", "side_files", "fresh_workdir", "error_type"]
 
@@ -278,7 +278,8 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                             run.cell_errors.setdefault(cell.exercise, _reason(r, cell.role))
                         else:
                             after = f" (after exercise {last_exercise})" if last_exercise else ""
-                            run.given_errors.append(f"given code cell {k + 1}{after} raised {r.ename}: {r.evalue}"[:300])
+                            where = release_code_cell(reference, cell.index) if cell.index is not None else k + 1
+                            run.given_errors.append(f"given code cell {where}{after} raised {r.ename}: {r.evalue}"[:300])
                     elif r.status == "timeout" and remaining < config.cell_timeout:
                         run.error = out_of_time          # cut short by the notebook's (or student's) time
                         break
