@@ -99,7 +99,13 @@ def test_a_demo_tag_on_a_cell_a_grade_depends_on_is_refused(tmp_path):
 
 # ---- grading --------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def graded(tmp_path_factory):
+def cache(tmp_path_factory):
+    """One grading cache for the module's graders: the numba warm-up (about 20 s) is done once."""
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory, cache):
     """One class: an honest student, one whose answer uses the demo's `scale`, the blank release."""
     root = tmp_path_factory.mktemp("demo")
     ref_dir = root / "ref"
@@ -111,7 +117,7 @@ def graded(tmp_path_factory):
         ref_nb, "ex00_1", read_reference(ref_dir / toys.NAME).exercises["ex00_1"].stub)}
     for name, nb in subs.items():
         toys.write(nb, root / "class" / name / toys.NAME)
-    g = Grader(ref_dir, secret="s3cret", sandbox=False, cache_dir=root / "cache", cell_timeout=60)
+    g = Grader(ref_dir, secret="s3cret", sandbox=False, cache_dir=cache, cell_timeout=60)
     return {name: g.grade(root / "class" / name, name) for name in subs}
 
 
@@ -124,14 +130,14 @@ def test_an_answer_that_uses_a_demo_variable_passes(graded):
     assert blank.result == "FAIL"
 
 
-def test_a_demo_a_check_depends_on_by_a_side_effect_stops_the_trusted_run(tmp_path):
+def test_a_demo_a_check_depends_on_by_a_side_effect_stops_the_trusted_run(tmp_path, cache):
     # the demo appends to `data`, which the check reads: nothing static sees it, the keys do
     side = _notebook(demo="data.append(3.0)\nprint(len(data))")
     ref_dir = tmp_path / "ref"
     toys.write(side, ref_dir / toys.NAME)
     read_reference(ref_dir / toys.NAME)                                      # accepted: mutation is not followed
     assert grading.update_keys(ref_dir)                                      # keys of the full run: 3 entries
-    g = Grader(ref_dir, secret="s3cret", sandbox=False, cache_dir=tmp_path / "cache", cell_timeout=60)
+    g = Grader(ref_dir, secret="s3cret", sandbox=False, cache_dir=cache, cell_timeout=60)
     with pytest.raises(GradingSetupError, match=r"trusted run of the reference 00_toy.ipynb failed: ex00_1: "
                                                 r"the check raised AssertionError: Exercise ex00_1: wrong shape"):
         g.prepare(["anyone"])
