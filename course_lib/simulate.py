@@ -356,12 +356,14 @@ def _energy_bound(energy_bound):
     return lambda E0: (lo, hi)
 
 
-def _options(n, src, q0, qd0, t_final, method, rtol, atol, dt, t_eval, energy_bound, max_steps, runaway_speed,
-             wall_time_limit) -> _Options:
-    """Check simulate's arguments (ValueError naming the argument and its value) and fill in the defaults."""
+def _options(n, q0, qd0, t_final, torque, method, rtol, atol, dt, t_eval, energy_bound, max_steps, runaway_speed,
+             wall_time_limit) -> tuple[_Options, TorqueSource]:
+    """Check simulate's arguments (ValueError naming the argument and its value, the state and duration
+    first) and fill in the defaults; the checked options and the torque source."""
     q0 = check_vector(q0, n, "q0")
     qd0 = check_vector(qd0, n, "qd0")
     t_final = check_positive(t_final, "t_final")
+    src = TorqueSource(torque, n)
     method = _method(method, src.stiff)
     rtol, atol = _tolerances(method, rtol, atol)
     fixed = method in FIXED_STEP_METHODS
@@ -385,7 +387,7 @@ def _options(n, src, q0, qd0, t_final, method, rtol, atol, dt, t_eval, energy_bo
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1) or round(ratio) < 1:
             raise ValueError(f"dt = {dt!r} must divide the controller sample period {src.dt!r} s")
     return _Options(q0, qd0, t_final, method, fixed, rtol, atol, dt, t_eval, _energy_bound(energy_bound),
-                    max_steps, runaway_speed, wall_time_limit)
+                    max_steps, runaway_speed, wall_time_limit), src
 
 
 def _stop_events(opts: _Options, E0: float, stop_when) -> tuple[list, list]:
@@ -491,11 +493,8 @@ def simulate(robot, q0, qd0, t_final, torque=None, *, method=None, rtol=None, at
     """
     plant0 = Plant(robot, dynamics)
     robot = plant0.robot
-    src_checks = (check_vector(q0, robot.n, "q0"), check_vector(qd0, robot.n, "qd0"),
-                  check_positive(t_final, "t_final"))          # these first: their errors come first
-    src = TorqueSource(torque, robot.n)
-    opts = _options(robot.n, src, *src_checks, method, rtol, atol, dt, t_eval, energy_bound, max_steps,
-                    runaway_speed, wall_time_limit)
+    opts, src = _options(robot.n, q0, qd0, t_final, torque, method, rtol, atol, dt, t_eval, energy_bound,
+                         max_steps, runaway_speed, wall_time_limit)
     changes = _plant_changes(plant_changes, robot, opts.t_final, dynamics)
     return _Run(plant0, src, opts, changes, stop_when, progress, midpoint_tol).run()
 
