@@ -30,6 +30,7 @@ True
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import symtable
 
@@ -78,14 +79,15 @@ def _scope_globals(table) -> tuple[set, set]:
 
 
 def _deferred_globals(table) -> set:
-    """Globals used by the scopes of ``table`` whose code runs later (functions, lambdas, classes, generators)."""
+    """Globals used by the scopes of ``table`` whose code runs later (functions, lambdas, classes, generators):
+    such a scope's own globals and those of every scope inside it; inside a comprehension, its deferred ones."""
     out = set()
     for child in table.get_children():
-        inner = _deferred_globals(child)
         if child.get_type() in _DEFERRED and not child.get_name().endswith("comp"):
-            inner |= {s.get_name() for s in child.get_symbols() if s.is_global() and s.is_referenced()}
-            inner |= _scope_globals(child)[0]
-        out |= inner
+            out |= {s.get_name() for s in child.get_symbols() if s.is_global() and s.is_referenced()}
+            out |= _scope_globals(child)[0]
+        else:
+            out |= _deferred_globals(child)
     return out
 
 
@@ -120,13 +122,25 @@ def _bound_first(stmt) -> set:
     return out
 
 
+#: Cells up to this many characters are analysed once per process (the given cells are the same in every
+#: rebuild of a notebook, for every student); a longer cell (a student's, say) is analysed each time.
+CACHED_CHARS = 20_000
+
+
 def cell_names(source: str):
     """``(binds, reads_from_before)`` of one code cell as frozensets, or ``None`` when its names cannot
     be followed statically (see the module's text), including a cell too deeply nested to analyse."""
+    return _cached_names(source) if len(source) <= CACHED_CHARS else _names_or_none(source)
+
+
+def _names_or_none(source: str):
     try:
         return _cell_names(source)
     except (SyntaxError, ValueError, RecursionError, MemoryError, TypeError):
         return None
+
+
+_cached_names = functools.lru_cache(maxsize=4096)(_names_or_none)
 
 
 def _cell_names(source: str):
