@@ -95,6 +95,11 @@ def test_a_demo_tag_on_a_cell_a_grade_depends_on_is_refused(tmp_path):
         read_reference(toys.write(nb, tmp_path / "b" / toys.NAME))
     with pytest.raises(NotebookError, match=r"cell 1: a 'demo' cell must be plain Python"):
         read_reference(toys.write(_notebook(demo="%matplotlib inline\nscale = 1"), tmp_path / "c" / toys.NAME))
+    magic_after = _notebook()
+    magic_after.cells.insert(2, _cell("%precision 3"))
+    with pytest.raises(NotebookError, match=r"cell 2 \(given cell, with the reference solution\) cannot be followed "
+                                            r"statically .* after cell 1, tagged 'demo'"):
+        read_reference(toys.write(magic_after, tmp_path / "d" / toys.NAME))
 
 
 # ---- grading --------------------------------------------------------------------------------------------

@@ -235,10 +235,9 @@ def _check_demos(ref: Reference) -> None:
     """NotebookError if a demo cell cannot be followed, or the reference's solutions or stubs read from one."""
     from .dataflow import cell_names
 
-    index = {id(c): k for k, c in enumerate(ref.cells)}
-    for c in ref.cells:
+    for k, c in enumerate(ref.cells):
         if c.demo and cell_names(c.source) is None:
-            raise NotebookError(f"{ref.name} cell {index[id(c)]}: a {DEMO_TAG!r} cell must be plain Python whose "
+            raise NotebookError(f"{ref.name} cell {k}: a {DEMO_TAG!r} cell must be plain Python whose "
                                 "names can be followed (no magic, star import, eval/exec or globals())")
     solutions = {c.exercise: c.source for c in ref.cells if c.role == "exercise"}
     for answers, what in ((solutions, "the reference solution"), ({}, "the stub")):
@@ -247,6 +246,11 @@ def _check_demos(ref: Reference) -> None:
         if reader is not None:
             k, name, j = reader
             role = cells[k].role + " cell" + (f" of {cells[k].exercise}" if cells[k].exercise else "")
+            if name is None:
+                raise NotebookError(f"{ref.name} cell {cells[k].index} ({role}, with {what}) cannot be followed "
+                                    f"statically (magic, star import, eval/exec or globals()) and comes after cell "
+                                    f"{cells[j].index}, tagged {DEMO_TAG!r}: it may read anything, so that demo "
+                                    "would always run; make the cell plain Python or remove the tag")
             raise NotebookError(f"{ref.name} cell {cells[k].index} ({role}, with {what}) reads {name!r} "
                                 f"from cell {cells[j].index}, tagged {DEMO_TAG!r}: a cell that a grade depends on "
                                 "cannot be a demo")
@@ -333,7 +337,7 @@ def release_code_cell(reference: Reference, index: int) -> int:
 
 def _demo_reader(cells: list) -> tuple | None:
     """The first (reader k, name, demo cell j) where a cell that runs reads a name last bound in a demo
-    cell; (k, "?", j) when a cell that runs cannot be followed and a demo cell precedes it; else None."""
+    cell; (k, None, j) when a cell that runs cannot be followed and a demo cell precedes it; else None."""
     from .dataflow import cell_names, reads_from
 
     names = [cell_names(c.source) for c in cells]
@@ -341,7 +345,7 @@ def _demo_reader(cells: list) -> tuple | None:
         if entry is None and not cell.demo:
             before = [j for j in range(k) if cells[j].demo]
             if before:
-                return k, "?", before[-1]
+                return k, None, before[-1]
     for k, got in enumerate(reads_from(names)):
         if cells[k].demo:
             continue

@@ -278,7 +278,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                             run.cell_errors.setdefault(cell.exercise, _reason(r, cell.role))
                         else:
                             after = f" (after exercise {last_exercise})" if last_exercise else ""
-                            where = release_code_cell(reference, cell.index) if cell.index is not None else k + 1
+                            where = release_code_cell(reference, cell.index)
                             run.given_errors.append(f"given code cell {where}{after} raised {r.ename}: {r.evalue}"[:300])
                     elif r.status == "timeout" and remaining < config.cell_timeout:
                         run.error = out_of_time          # cut short by the notebook's (or student's) time
