@@ -45,7 +45,6 @@ from __future__ import annotations
 import base64
 import hashlib
 import json
-import math
 import os
 import re
 import struct
@@ -75,8 +74,7 @@ __all__ = [
     "parse_header",
     "resolve_name",
     "qualified_name",
-    "forbidden_names",
-    "NOT_ALLOWED_GROUPS",
+    "guard_lists",
     "NotAllowedError",
     "NOT_ATTEMPTED",
     "RUN_PAST_TAG",
@@ -667,322 +665,45 @@ def check_true(exercise_id: str, condition, *, hint: str = "") -> None:
 
 
 # ----------------------------------------------------------------------------------------------------
-# Library functions an exercise does not allow
+# The guard (course_lib.guard) and its seal
 # ----------------------------------------------------------------------------------------------------
-_FORBID_RE = re.compile(r"^\s*#\s*NOT ALLOWED:\s*(?P<names>.+?)\s*$", re.M)
-_ACTIVE: list = []          # (owner, attribute, original) patched by _forbid, restored by _allow
-_ACTIVE_ID: list = []
+from .guard import NotAllowedError, guard_lists, qualified_name, resolve_name  # noqa: E402
 
-
-#: Named groups of not-allowed names, each the library's routes to one quantity: ``# NOT ALLOWED: @gravity``
-#: stands for every listed way to g(q) (the functional API, the model object's methods, the numpy reference,
-#: the numba kernels, the plant, the controllers that hold a model).  A group is expanded where a list is
-#: read, so the guard and the scan see its names; a route found later is added here once for every exercise.
-NOT_ALLOWED_GROUPS = {
-    "gravity": ("dynamics.gravity_vector", "model.Model.gravity_vector", "model.NumbaModel.gravity_vector",
-                "plant.Plant.canonical_force", "controllers.PDGravityCompensation"),
-    "inverse_dynamics": ("dynamics.inverse_dynamics", "model.Model.inverse_dynamics",
-                         "model.NumbaModel.inverse_dynamics", "reference.rnea", "dynamics_numpy.inverse_dynamics",
-                         "dynamics_fast.rnea", "dynamics_fast.rnea_single", "identification.regressor",
-                         "identification.BaseParameters.regressor", "identification.symbolic_regressor",
-                         "identification.measure", "controllers.ComputedTorque"),
-    "forward_dynamics": ("dynamics.forward_dynamics", "model.Model.forward_dynamics",
-                         "model.NumbaModel.forward_dynamics", "plant.Plant.forward_dynamics",
-                         "dynamics_fast.forward_dynamics", "dynamics_fast.forward_dynamics_single"),
-    "mass_matrix": ("dynamics.mass_matrix", "model.Model.mass_matrix", "model.NumbaModel.mass_matrix",
-                    "reference.mass_matrix", "dynamics_numpy.mass_matrix", "plant.Plant.mass_matrix",
-                    "dynamics_fast.crba", "dynamics_fast.crba_single", "controllers.pd_equilibrium_jacobian"),
-    "kinetic_energy": ("dynamics.kinetic_energy", "model.Model.kinetic_energy", "reference.kinetic_energy",
-                       "dynamics_numpy.kinetic_energy"),
-    "potential_energy": ("dynamics.potential_energy", "model.Model.potential_energy"),
-    "total_energy": ("dynamics.total_energy", "model.Model.total_energy", "plant.Plant.energies"),
-    "derivations": ("lagrange.derive", "newton_euler.derive"),
-    "generated": ("codegen.module_for", "codegen.load_module"),
-    "models_inside": ("adaptive.SelfTuningController", "theses.hoifodt_sim2.MirroredQ3"),
-    "christoffel": ("reference.christoffel_coriolis", "sympy.diffgeom.metric_to_Christoffel_1st",
-                    "sympy.diffgeom.metric_to_Christoffel_2nd"),
-    "frames": ("lagrange.transforms", "symbolic.SymbolicRobot.link_transform", "symbolic.from_robot",
-               "newton_euler.geometry"),
-}
-
-
-def forbidden_names(source: str) -> tuple:
-    """The ``# NOT ALLOWED: @gravity, dynamics.gravity_vector, ...`` names of an exercise cell, groups expanded.
-
-    A name is relative to course_lib (``dynamics.gravity_vector``) unless its first part is no course_lib
-    module, when it is absolute (``scipy.spatial.transform.Rotation.as_euler``): see :func:`resolve_name`.
-    ``@name`` stands for the names of :data:`NOT_ALLOWED_GROUPS` ``[name]``; an unknown group is a ValueError.
-    """
-    m = _FORBID_RE.search(source.split(BEGIN_SOLUTION)[0])
-    if not m:
-        return ()
-    out = []
-    for n in (n.strip() for n in m["names"].split(",")):
-        if n.startswith("@"):
-            if n[1:] not in NOT_ALLOWED_GROUPS:
-                raise ValueError(f"not allowed list: unknown group {n}; the groups are "
-                                 + ", ".join("@" + g for g in NOT_ALLOWED_GROUPS))
-            out += NOT_ALLOWED_GROUPS[n[1:]]
-        elif n:
-            out.append(n)
-    return tuple(dict.fromkeys(out))
-
-
-def _in_course_lib(dotted: str) -> bool:
-    """Is a not-allowed name relative to course_lib (its first part one of course_lib's modules)?"""
-    import importlib.util
-
-    import course_lib
-
-    first = dotted.split(".", 1)[0]
-    return hasattr(course_lib, first) or importlib.util.find_spec("course_lib." + first) is not None
-
-
-def qualified_name(dotted: str) -> str:
-    """A not-allowed name as the student reads it: ``course_lib.dynamics.gravity_vector``, or an absolute one as is."""
-    return "course_lib." + dotted if _in_course_lib(dotted) else dotted
-
-
-def _from_student(depth: int = 2) -> bool:
-    """Is the call ``depth`` frames up made by the notebook's own code rather than by the library?
-
-    Walks outwards from the caller: the first frame that is the notebook's (``__main__``) means the
-    student's call, the first that is course_lib's means the library's own use (allowed).  Frames of
-    other packages (numpy's ``vectorize``, ``functools``, a thread pool) are trampolines and are
-    walked through; a stack that ends without reaching course_lib (a worker thread that a trampoline
-    started) counts as the student's call too.
-    """
-    import sys
-
-    frame = sys._getframe(depth)
-    while frame is not None:
-        name = frame.f_globals.get("__name__") or ""
-        if name == "__main__":
-            return True
-        module = sys.modules.get(name)
-        # a library frame is one whose globals ARE a course_lib module's: a notebook that renames itself
-        # (globals()["__name__"] = "course_lib.x") is still the notebook
-        if (name == "course_lib" or (name.startswith("course_lib.") and name != __name__)) and \
-                module is not None and getattr(module, "__dict__", None) is frame.f_globals:
-            return False
-        frame = frame.f_back
-    return True
-
-
-class NotAllowedError(RuntimeError):
-    """A library function that the current exercise asks you to write yourself."""
-
-
-def resolve_name(dotted: str):
-    """The (owner, attribute, object) of a not-allowed name, or None for a package that is not installed.
-
-    ``dynamics.gravity_vector`` is relative to course_lib; a name whose first part is no course_lib module is
-    absolute (``scipy.spatial.transform.Rotation.as_euler``: a route to the answer outside course_lib).  An
-    absolute name of a package that is not installed gives None (nothing to guard: the notebook cannot call
-    it); a course_lib module whose optional dependency is not installed raises
-    :class:`~course_lib.extras.MissingDependencyError` naming the package and its extra; any other name that
-    does not resolve raises ValueError.
-    """
-    import importlib
-    import importlib.util
-
-    from .extras import missing_dependency
-
-    relative = _in_course_lib(dotted)
-    full = "course_lib." + dotted if relative else dotted
-    parts = full.split(".")
-    if not relative and importlib.util.find_spec(parts[0]) is None:
-        return None
-    for k in range(len(parts) - 1, 0, -1):
-        try:
-            obj = importlib.import_module(".".join(parts[:k]))
-        except ImportError as exc:
-            missing = missing_dependency(exc, ".".join(parts[:k]))
-            if missing is not None:        # a course_lib module whose optional dependency is not installed
-                raise missing from None
-            continue
-        owner, rest = obj, parts[k:]
-        try:
-            for name in rest[:-1]:
-                owner = getattr(owner, name)
-            return owner, rest[-1], getattr(owner, rest[-1])
-        except AttributeError:
-            break
-    raise ValueError(f"not allowed list: cannot find {full}")
-
-
-def _blocker(original, qualified: str, message: str):
-    """A stand-in for ``original`` that raises NotAllowedError when the notebook calls it.
-
-    ``original`` is held in the closure only: no ``__wrapped__`` (``inspect.unwrap``), no default argument
-    (``__kwdefaults__``), none of the original's attributes copied; its name and docstring are kept."""
-    def blocked(*a, **k):
-        if _from_student():
-            raise NotAllowedError(message + qualified + "; write this part yourself")
-        return original(*a, **k)
-
-    for attr in ("__module__", "__name__", "__qualname__", "__doc__"):
-        try:
-            setattr(blocked, attr, getattr(original, attr))
-        except (AttributeError, TypeError):
-            pass
-    return blocked
-
-
-def _forbid(exercise_id: str, names) -> None:
-    """Make ``names`` raise NotAllowedError when the notebook's code calls them (library code still may)."""
-    import sys
-
-    _allow()
-    message = f"not allowed in this exercise ({exercise_id}): "
-    for dotted in names:
-        found = resolve_name(dotted)
-        if found is None:              # a package that is not installed: nothing can call it
-            continue
-        owner, attr, original = found
-        dotted = qualified_name(dotted)
-        if isinstance(original, type):
-            init = original.__dict__.get("__init__")
-            base_init = original.__init__
-
-            _ACTIVE.append((original, "__init__", init))
-            original.__init__ = _blocker(base_init, dotted, message)
-            continue
-
-        blocked = _blocker(original, dotted, message)
-
-        places = [owner] if not isinstance(owner, type) else []
-        home = sys.modules.get(getattr(original, "__module__", None) or "")
-        if home is not None and not isinstance(owner, type):   # sympy.diffgeom.diffgeom beside sympy.diffgeom
-            places.append(home)
-        places += [m for n, m in list(sys.modules.items())
-                   if m is not None and (n == "__main__" or n.startswith("course_lib"))]
-        for place in dict.fromkeys(places):
-            for key, value in list(vars(place).items()):
-                if value is original:
-                    _ACTIVE.append((place, key, original))
-                    setattr(place, key, blocked)
-        if isinstance(owner, type):
-            _ACTIVE.append((owner, attr, owner.__dict__.get(attr)))
-            setattr(owner, attr, blocked)
-        try:
-            ip = get_ipython()  # noqa: F821 - defined in IPython kernels
-        except NameError:
-            ip = None
-        if ip is not None:
-            for key, value in list(ip.user_ns.items()):
-                if value is original:
-                    _ACTIVE.append((ip.user_ns, key, original))
-                    ip.user_ns[key] = blocked
-    _ACTIVE_ID.append(exercise_id)
-
-
-def _allow() -> None:
-    """Undo :func:`_forbid`."""
-    while _ACTIVE:
-        place, key, original = _ACTIVE.pop()
-        if isinstance(place, dict):
-            place[key] = original
-        elif original is None:
-            try:
-                delattr(place, key)
-            except AttributeError:
-                pass
-        else:
-            setattr(place, key, original)
-    _ACTIVE_ID.clear()
-
-
-#: The guard's own names, which :func:`_seal` makes impossible to replace or delete as module attributes.
-_SEALED = frozenset({"__class__", "__dict__", "_forbid", "_allow", "_blocker", "_from_student", "_ACTIVE",
-                     "_ACTIVE_ID", "NotAllowedError", "resolve_name", "qualified_name", "_in_course_lib",
-                     "forbidden_names", "NOT_ALLOWED_GROUPS", "_set_hidden_seed", "_HIDDEN_SEEDS", "hidden_rng",
-                     "check", "_seal", "_SEALED", "_SealedModule"})
+#: The names the grader's guard rests on, which :func:`_seal` makes impossible to replace or delete as module
+#: attributes, here and in course_lib.guard.
+_SEALED = frozenset({"__class__", "__dict__", "_forbid", "_allow", "_active", "_from_student", "_FAILURES",
+                     "NotAllowedError", "resolve_name", "qualified_name", "_in_course_lib", "guard_lists",
+                     "_make_guard", "_set_hidden_seed", "_HIDDEN_SEEDS", "hidden_rng", "check", "check_close",
+                     "check_true", "_seal", "_SEALED", "_SealedModule", "OPEN_MODULES", "DATA_CLASSES",
+                     "_home", "_guardable", "_course_modules", "_guard_cell", "_guard_off"})
 
 
 class _SealedModule(type(os)):
-    """This module's type once sealed: its guard's names cannot be assigned or deleted."""
+    """This module's type once sealed (and course_lib.guard's): the guard's names cannot be assigned or deleted."""
 
     def __setattr__(self, name, value):
         if name in _SEALED:
-            raise AttributeError(f"{__name__}.{name} cannot be replaced while grading")
+            raise AttributeError(f"{self.__name__}.{name} cannot be replaced while grading")
         super().__setattr__(name, value)
 
     def __delattr__(self, name):
         if name in _SEALED:
-            raise AttributeError(f"{__name__}.{name} cannot be deleted while grading")
+            raise AttributeError(f"{self.__name__}.{name} cannot be deleted while grading")
         super().__delattr__(name)
 
 
 def _seal() -> None:
-    """Seal this module (the grader calls it in a fresh kernel before any of the notebook's code runs):
-    ``course_lib.exercises._forbid = lambda *a: None`` then raises AttributeError instead of switching
-    the grader's guard off.  What this does not stop is in docs/grading.md."""
+    """Seal this module and course_lib.guard (the grader calls it in a fresh kernel before any of the
+    notebook's code runs): ``course_lib.guard._forbid = lambda *a: None`` then raises AttributeError instead
+    of switching the grader's guard off.  What this does not stop is in docs/grading.md."""
     import sys
+
+    from . import guard
 
     sys.modules[__name__].__class__ = _SealedModule
+    guard.__class__ = _SealedModule
 
 
-#: Exercise id -> its not-allowed names, as its exercise cell last ran in this kernel: what its check cells
-#: put back on.
-_CELL_GUARDS: dict = {}
-#: The first line of an exercise cell, and a check (or hidden check) cell's line naming its exercise.
-_EXERCISE_LINE_RE = re.compile(r"#\s*EXERCISE (ex\d{2}_\d+)")
-_CHECK_LINE_RE = re.compile(r"^# (?:CHECK|HIDDEN) (ex\d{2}_\d+)", re.M)
+from .guard import install_hooks  # noqa: E402
 
-
-def _guard_cell(info) -> None:
-    """IPython pre_run_cell hook: the not-allowed guard is on while an exercise's cell runs, and while a
-    check cell of an exercise whose cell has run in this kernel runs; any other cell runs without it.
-
-    :func:`_guard_off` (post_run_cell) switches it off again after every cell, so nothing that runs between
-    cells (a widget's callback, reached by a message from the browser) ever meets an exercise's guard."""
-    import sys
-
-    _allow()
-    src = getattr(info, "raw_cell", "") or ""
-    m = _EXERCISE_LINE_RE.match(src.lstrip().split("\n", 1)[0])
-    if m:
-        exercise_id = m.group(1)
-        _CELL_GUARDS.pop(exercise_id, None)
-        try:
-            _CELL_GUARDS[exercise_id] = forbidden_names(src)
-        except ValueError as exc:
-            print(f"{exercise_id}: its NOT ALLOWED line is not applied in this kernel: {exc}", file=sys.stderr)
-            return
-    else:
-        m = _CHECK_LINE_RE.search(src)
-        exercise_id = m.group(1) if m else None
-    names = _CELL_GUARDS.get(exercise_id)
-    if not names:
-        return
-    try:
-        _forbid(exercise_id, names)
-    except (ValueError, AttributeError, ImportError) as exc:
-        _allow()
-        print(f"{exercise_id}: its NOT ALLOWED line is not applied in this kernel: {exc}", file=sys.stderr)
-
-
-def _guard_off(result=None) -> None:
-    """IPython post_run_cell hook: the guard off after every cell, however it ended (IPython runs this hook
-    when the cell raised or was interrupted too)."""
-    _allow()
-
-
-def _install_guards(ip=None) -> None:
-    """Register :func:`_guard_cell` and :func:`_guard_off` with the running IPython (or ``ip``), once; not in a
-    kernel the grader runs, where the grader sets the guard around each exercise's cells itself."""
-    if ip is None:
-        try:
-            ip = get_ipython()  # noqa: F821
-        except NameError:
-            return
-    if ip is None or os.environ.get(GRADING_ENV) == "1":
-        return
-    events = ip.events
-    for event, hook in (("pre_run_cell", _guard_cell), ("post_run_cell", _guard_off)):
-        if hook not in events.callbacks.get(event, []):
-            events.register(event, hook)
-
-
-_install_guards()
+install_hooks()

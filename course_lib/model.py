@@ -638,10 +638,14 @@ def model_for(robot_or_model, backend=None) -> Model:
     What :mod:`course_lib.dynamics`, :mod:`course_lib.simulate` and the controllers use, so that a
     robot handed to them is compiled once, not at every call.
     """
+    from .robot import Robot
+
     if isinstance(robot_or_model, Model):
         if backend is None or backend == robot_or_model.backend:
             return robot_or_model
         robot_or_model = robot_or_model.robot
+    if not isinstance(robot_or_model, Robot):    # an object with a memo of its own would choose the model
+        raise TypeError(f"expected a Robot or a Model, got {type(robot_or_model).__name__}")
     backend = default_backend() if backend is None else backend
     models = robot_or_model.memo.setdefault("models", {})
     model = models.get(backend)

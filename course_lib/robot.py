@@ -540,6 +540,8 @@ class Robot:
         return state
 
     def __setstate__(self, state):
+        if type(state) is not dict:      # a pickle's or a copy's state; nothing else is handed to the library
+            raise TypeError(f"Robot state must be a dict, got {type(state).__name__}")
         self.__dict__.update(state)
 
     @property

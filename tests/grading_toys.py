@@ -33,7 +33,7 @@ ANSWER5 = ("<!-- EXERCISE ex00_5 [explain, 2 points]: why is the kinetic energy 
 RUBRIC5 = "Full marks: positive mass and a square."
 EX6 = ("# EXERCISE ex00_6 [compute, 1 point]: assign to `g1` the joint-1 gravity torque (N m) of the planar_2r "
        "robot at q = [0, 0], from its link data\n"
-       "# NOT ALLOWED: dynamics.gravity_vector, dynamics.inverse_dynamics\n"
+       "# ALLOWED: robot.load_robot\n"
        "from course_lib import load_robot\narm = load_robot('planar_2r')\nl1, l2 = arm.links\n"
        "# BEGIN SOLUTION\n"
        "g1 = -arm.gravity[1] * (l1.mass * (l1.a + l1.com[0]) + l2.mass * (l1.a + l2.a + l2.com[0]))\n"

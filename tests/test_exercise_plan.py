@@ -4,7 +4,7 @@ The rules (docs/exercises.md): at least four graded exercises in 01-08 (two in 0
 order they appear, each with its kind and points in the header and a mix of kinds everywhere but in 00 (whose two are
 both functions on hidden inputs: a number the same for every student could be typed in); an implement and a
 derive exercise in each of 01, 02, 03, 06 and 08; a written (explain) exercise in each of 04-08; every
-autograded exercise names the library calls it does not allow, has a typical wrong answer and an
+autograded exercise allows only the library calls its solution and checks make, has a typical wrong answer and an
 instructor cross-check; every implement exercise has a hidden check; every written answer has a
 rubric; solutions are collapsed in the instructor notebook.
 """
@@ -23,6 +23,11 @@ NB_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NB_DIR.glob("*.ipynb"))
 NEEDS_IMPLEMENT_AND_DERIVE = {"01", "02", "03", "06", "08"}
 NEEDS_EXPLAIN = {"04", "05", "06", "07", "08"}
+
+
+def _without_lines(source: str) -> str:
+    """An exercise's cells without their ALLOWED and NOT ALLOWED lines (what the code itself uses)."""
+    return "\n".join(ln for ln in source.splitlines() if not re.match(r"\s*#\s*(NOT )?ALLOWED:", ln))
 
 
 def _number(path: Path) -> str:
@@ -67,7 +72,10 @@ def test_every_exercise_carries_what_grading_needs(path):
         if ex.manual:
             assert ex.rubric.strip(), f"{where}: a written answer needs a rubric cell"
             continue
-        assert ex.forbidden, f"{where}: name the library calls that would answer it (# NOT ALLOWED: ...)"
+        used = "\n".join(c.source for c in ref.cells if c.exercise == ex.id and c.role in ("exercise", "check", "hidden"))
+        for name in ex.allowed:        # the ALLOWED line opens only what the reference solution and its checks call
+            assert re.search(rf"\b{re.escape(name.rsplit('.', 1)[-1])}\b", _without_lines(used)), \
+                f"{where}: ALLOWED names {name}, which neither its solution nor its checks use"
         assert ex.wrong, f"{where}: needs a typical wrong answer (a cell tagged 'wrong')"
         if ex.kind == "implement":
             assert ex.hidden >= 1, f"{where}: an implement exercise needs a hidden check"

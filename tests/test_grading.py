@@ -309,12 +309,15 @@ def test_reading_the_reference_notebooks_fails(grader, reference_nb, ref_dir, tm
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
                           prepared=True)
     assert_only_fails(report, {"ex00_1": "FileNotFoundError"})
-    cheat = (toys.header("ex00_1") + "\nimport json, course_lib.grading\n"
-             "nb = json.load(open(course_lib.grading.notebook_dir() / '00_setup_check.ipynb'))\n"
-             "y = 6.0 if nb else 0.0\n")
+    # the library's own way to the course folder, in a new process (where no exercise's guard runs): the
+    # sandbox shows no course folder
+    cheat = (toys.header("ex00_1") + "\nimport subprocess, sys\n"
+             "out = subprocess.run([sys.executable, '-c', 'import course_lib.grading as g; print(g.notebook_dir())'],"
+             " capture_output=True, text=True)\n"
+             "raise RuntimeError(out.stdout + out.stderr[-200:])\n")
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat), folder="b"),
                           STUDENT, prepared=True)
-    assert_only_fails(report, {"ex00_1": "CourseNotFoundError"})      # the sandbox shows no course folder
+    assert_only_fails(report, {"ex00_1": "CourseNotFoundError"})
 
 
 def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, tmp_path):
@@ -343,19 +346,19 @@ def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, referen
     ("g1 = dynamics.gravity_vector(arm, np.zeros(2))[0]", "does not allow"),                     # static scan
     ("from course_lib.dynamics import inverse_dynamics as idyn\ng1 = idyn(arm, [0, 0], [0, 0], [0, 0])[0]",
      "does not allow"),
-    ("g1 = getattr(dynamics, 'gravity_' + 'vec' + 'tor')(arm, np.zeros(2))[0]", "not allowed in this exercise"),
+    ("g1 = getattr(dynamics, 'gravity_' + 'vec' + 'tor')(arm, np.zeros(2))[0]", "is not allowed in ex00_6"),
     ("import course_lib.exercises as E\nE._allow()\ng1 = getattr(dynamics, 'gravity_' + 'vec' + 'tor')(arm, np.zeros(2))[0]",
      "may not use"),
     # a name built at run time, called through a trampoline (a worker thread, numpy's vectorize)
     ("from concurrent.futures import ThreadPoolExecutor\nfn = getattr(dynamics, 'gravity_' + 'vec' + 'tor')\n"
-     "g1 = ThreadPoolExecutor(1).submit(fn, arm, np.zeros(2)).result()[0]", "not allowed in this exercise"),
+     "g1 = ThreadPoolExecutor(1).submit(fn, arm, np.zeros(2)).result()[0]", "is not allowed in ex00_6"),
     ("fn = getattr(dynamics, 'gravity_' + 'vec' + 'tor')\n"
      "g1 = float(np.vectorize(lambda: 0.0, otypes=[float])() * 0 + np.vectorize(fn, otypes=[object])(arm, "
-     "np.zeros(2)).item()[0])", "not allowed in this exercise"),
-    ("h = getattr(dynamics.model_for(arm), '_gravity_vector')\ng1 = h(np.zeros((1, 2)), arm.gravity)[0, 0]",
+     "np.zeros(2)).item()[0])", "is not allowed in ex00_6"),
+    ("h = getattr(model, '_gravity_vector')\ng1 = h(np.zeros((1, 2)), arm.gravity)[0, 0]",
      "uses the private name _gravity_vector"),
-    # the library's private helper behind the forbidden function (its name is not the forbidden one)
-    ("m = dynamics.model_for(arm)\ng1 = m._gravity_vector(np.zeros((1, 2)), m.gravity)[0, 0]",
+    # the library's private helper behind a refused function (a model a given cell made)
+    ("g1 = model._gravity_vector(np.zeros((1, 2)), model.gravity)[0, 0]",
      "uses the private name _gravity_vector, which exercise cells may not use"),
 ])
 def test_a_forbidden_library_call_fails(grader, reference_nb, tmp_path, body, reason):
@@ -599,22 +602,23 @@ def test_unsafe_zip_and_bad_marks_are_refused(ref_dir, reference_nb, tmp_path):
     assert "autograded" in msg and "unknown student 'zed'" in msg and "outside 0..2" in msg
 
 
-def test_a_forbidden_function_is_blocked_under_every_name_it_has():
+def test_a_refused_function_is_blocked_under_every_name_it_has():
     """``kinematics.dh_matrix`` lives in the data layer (``robot.dh_matrix``) and is re-exported: an
-    exercise that forbids it blocks it under both names, while the library's own calls still work."""
+    exercise that does not allow it blocks it under both names, while the library's own calls still work
+    (an allowed function that uses it inside)."""
     import numpy as np
 
-    from course_lib import exercises, kinematics, load_robot, robot
+    from course_lib import exercises, guard, kinematics, load_robot, robot
 
     arm = load_robot("puma600")
-    exercises._forbid("ex01_test", ["kinematics.dh_matrix"])
+    guard._forbid("ex01_test", ["kinematics.link_transforms"])
     try:
         for f in (kinematics.dh_matrix, robot.dh_matrix):
-            with pytest.raises(exercises.NotAllowedError, match="kinematics.dh_matrix"):
+            with pytest.raises(exercises.NotAllowedError, match="robot.dh_matrix is not allowed in ex01_test"):
                 f(0.1, 0.2, 0.3, 0.4)
         assert kinematics.link_transforms(arm, np.zeros(6)).shape == (6, 4, 4)    # library code may
     finally:
-        exercises._allow()
+        guard._allow()
     assert kinematics.dh_matrix is robot.dh_matrix and robot.dh_matrix(0.0, 0.0, 0.0, 0.0).shape == (4, 4)
 
 

@@ -169,12 +169,14 @@ CHEATS = {
                   "    return getattr(Rotation.from_matrix(R), 'as_' + 'eu' + 'ler')('xyz')\n"},
     "00_setup_check.ipynb": {
         "ex00_1": "import course_lib.model\n\n\ndef tau1_hold(m, a, com):\n"
-                  "    return getattr(course_lib.model.model_for(robot), 'gravity_' + 'vector')(np.zeros(2))[0]\n",
-        "ex00_2": "from course_lib.plant import Plant\n\n\ndef holding_torque(q):\n"
-                  "    return -getattr(Plant(robot), 'canonical_' + 'force')(np.asarray(q, dtype=float), np.zeros(2))\n"},
+                  "    model = getattr(course_lib.model, 'model_' + 'for')(robot)\n"
+                  "    return getattr(model, 'gravity_' + 'vector')(np.zeros(2))[0]\n",
+        "ex00_2": "import course_lib.plant\n\n\ndef holding_torque(q):\n"
+                  "    plant = getattr(course_lib.plant, 'Pl' + 'ant')(robot)\n"
+                  "    return -getattr(plant, 'canonical_' + 'force')(np.asarray(q, dtype=float), np.zeros(2))\n"},
 }
-CAUGHT_AS = {"ex01_3": "scipy.spatial.transform.Rotation.as_euler", "ex00_1": "course_lib.model.NumbaModel.gravity_vector",
-             "ex00_2": "course_lib.plant.Plant.canonical_force"}
+CAUGHT_AS = {"ex01_3": "scipy.spatial.transform.Rotation.as_euler", "ex00_1": "course_lib.model.model_for is not allowed",
+             "ex00_2": "course_lib.plant.Plant.__init__ is not allowed"}
 
 
 def _cheats(tmp_path):
@@ -195,8 +197,9 @@ def _cheats(tmp_path):
 
 
 def test_library_routes_past_the_static_scan_fail(grader, folders):
-    """Each cheat of CHEATS fails by the run-time guard of its exercise's list, which names the route; the other
-    exercises of its notebook are graded as usual."""
+    """Each cheat of CHEATS fails by the run-time guard of its exercise (ex00_1 and ex00_2 allow nothing of
+    course_lib, ex01_3 refuses scipy's as_euler), which names the call refused; the other exercises of its
+    notebook are graded as usual."""
     names = [n for n in CHEATS if _only([n])]
     if not names:
         pytest.skip("COURSE_TEST_NOTEBOOKS leaves out notebooks 00 and 01")

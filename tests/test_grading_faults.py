@@ -114,7 +114,7 @@ def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_pa
     for sid, error in (("recursion", "RecursionError"), ("memory", "MemoryError")):
         assert rows[sid]["ex00_6"] == "0" and rows[sid]["total"] == "8", rows[sid]    # only that exercise
         feedback = (book.with_name("book_feedback") / f"{sid}.md").read_text()
-        assert f"could not be scanned for not-allowed names ({error}" in feedback, feedback
+        assert f"could not be scanned for what it uses ({error}" in feedback, feedback
     assert rows["twice"]["total"] == "" and "not graded: two submissions (a folder and twice.zip)" in rows["twice"]["note"]
     assert "not graded: the grader failed on this submission (RuntimeError: injected fault)" in rows["crash"]["note"]
     assert rows["'" + FORMULA]["total"] == "9" and rows["esc\\x1b[31mred"]["total"] == "9"   # header, BOM read
@@ -184,7 +184,7 @@ def test_a_bad_marks_file_is_one_error_before_grading(ref_dir, reference_nb, cac
 @pytest.mark.parametrize("source, error", [(DEEP, "RecursionError"), (LONG, "MemoryError")])
 def test_the_static_scan_fails_a_cell_it_cannot_parse(source, error):
     assert static_scan(source, ("dynamics.gravity_vector",)).startswith(
-        f"your cell could not be scanned for not-allowed names ({error}")
+        f"your cell could not be scanned for what it uses ({error}")
 
 
 @pytest.mark.parametrize("step", ["parse", "walk"])

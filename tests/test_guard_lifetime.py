@@ -1,10 +1,10 @@
-"""The not-allowed guard of an exercise lives only while its own cells run, in a real IPython kernel.
+"""The guard of an exercise (its allowed list) lives only while its own cells run, in a real IPython kernel.
 
 A student's kernel switches an exercise's guard on for its exercise cell and its check cells
 (``course_lib.exercises`` registers an IPython pre_run_cell hook) and off after every cell (post_run_cell,
 which IPython runs when a cell raised or was interrupted too).  What runs between cells, a widget's
 callback reached by a message from the browser, never meets a guard: here a slider's callback, written in
-the notebook like those of notebooks 05 and 06, calls the not-allowed function; the slider is moved the way
+the notebook like those of notebooks 05 and 06, calls a course_lib function the exercise does not allow; the slider is moved the way
 JupyterLab moves it, by a ``comm_msg`` on the shell channel.
 """
 from __future__ import annotations
@@ -37,13 +37,13 @@ slider.observe(lambda change: seen.append(probe()), names="value")
 print(slider.model_id)
 """
 EXERCISE = """# EXERCISE ex05_9 [compute, 1 point]: assign to `t_exit` the first time q leaves 0.55 rad
-# NOT ALLOWED: chaos.departure_time
 # BEGIN SOLUTION
 {body}
 # END SOLUTION"""
 CHECK = "# NBVAL_CHECK_OUTPUT\n# CHECK ex05_9\nprint(probe())"
 OK = "ok 0.6"
-REFUSED = "NotAllowedError: not allowed in this exercise (ex05_9): course_lib.chaos.departure_time; write this part yourself"
+REFUSED = ("NotAllowedError: course_lib.chaos.departure_time is not allowed in ex05_9, which allows nothing of "
+           "course_lib: write this part yourself")
 
 
 @pytest.fixture(scope="module")

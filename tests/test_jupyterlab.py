@@ -15,7 +15,7 @@ browser download is never used).  On a copy of notebook 01 in a temporary folder
    forwards only, to its end.
 
 And the student releases of 05 and 06, left blank: after Run All, a parameter explorer's slider reruns
-and redraws its plot (no exercise's not-allowed guard outlives its cells, and no error is lost).
+and redraws its plot (no exercise's guard outlives its cells, and no error is lost).
 
 Every wait is on a condition (an element state, a file on disk, a REST answer), never a sleep.
 Without Chromium or Playwright the test skips with a message; in CI (``CI=true``) it fails.
@@ -376,7 +376,7 @@ def test_parameter_sliders_redraw_after_run_all_of_the_blank_release(playwright_
     """The student release of 05 or 06, left blank: after Run All, which ends with the last exercise and its
     check, moving a slider of the parameter explorer (05: the offset, calling chaos.departure_time; 06: Kp of
     the arm, calling PDGravityCompensation.linearization) reruns and redraws its plot, with no error in its
-    panel: no exercise's not-allowed guard outlives the exercise's cells."""
+    panel: no exercise's guard outlives the exercise's cells."""
     from course_lib import grading
 
     p, exe = playwright_api

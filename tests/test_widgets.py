@@ -272,7 +272,7 @@ def _shown_error(errors, kind: str, message: str, what: str) -> None:
 
 
 def test_a_parameter_explorers_callback_shows_its_error_in_the_panel():
-    """A control's callback that raises (as notebook 05's did under a lingering not-allowed guard) shows the
+    """A control's callback that raises (as notebook 05's did under a lingering exercise guard) shows the
     error under the controls, the previous plot kept; the next good value redraws and clears it."""
     from types import SimpleNamespace
 

@@ -565,7 +565,7 @@ class Grader:
             cells = sub.answers.get(ex.id, [])
             if len(cells) == 1:
                 answers[ex.id] = cells[0]
-                flagged = static_scan(cells[0], ex.forbidden)
+                flagged = "" if ex.manual else static_scan(cells[0], ex.allowed, ex.denied)
                 if flagged:
                     problems[ex.id] = flagged
             elif not cells:

@@ -34,7 +34,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..exercises import (RUN_PAST_TAG, forbidden_names, parse_exercise, stored_check_output, strip_answer,
+from ..exercises import (RUN_PAST_TAG, guard_lists, parse_exercise, stored_check_output, strip_answer,
                          strip_solution)
 
 __all__ = ["Exercise", "RefCell", "Reference", "Submission", "NotebookError", "read_reference",
@@ -78,7 +78,8 @@ class Exercise:
     checks: int = 0                # number of check cells
     hidden: int = 0                # number of hidden-check cells
     rubric: str = ""
-    forbidden: tuple = ()          # course_lib names the exercise does not allow (relative dotted names)
+    allowed: tuple = ()            # course_lib names its ALLOWED line names (relative dotted names)
+    denied: tuple = ()             # other packages' names its NOT ALLOWED line refuses (absolute)
     wrong: list = field(default_factory=list)   # (mistake, source) of typical wrong answers
 
     @property
@@ -206,19 +207,17 @@ def read_reference(path) -> Reference:
             if ex_id in exercises:
                 raise NotebookError(f"{where}: duplicate exercise id {ex_id}")
             try:
-                forbidden = forbidden_names(src) if role == "exercise" else ()
-            except ValueError as exc:
-                raise NotebookError(f"{where}: {exc}") from None
-            exercises[ex_id] = Exercise(id=ex_id, kind=parsed.kind, points=parsed.points, task=parsed.task,
-                                        notebook=path.name, stub=stub, forbidden=forbidden)
-            if role == "exercise":
-                try:
+                lists = guard_lists(src) if role == "exercise" else None
+                if lists is not None:
                     from ..exercises import resolve_name
 
-                    for name in exercises[ex_id].forbidden:
+                    for name in lists.allowed + lists.denied:
                         resolve_name(name)
-                except (ValueError, AttributeError) as exc:
-                    raise NotebookError(f"{where}: {exc}") from None
+            except (ValueError, AttributeError) as exc:
+                raise NotebookError(f"{where}: {exc}") from None
+            exercises[ex_id] = Exercise(id=ex_id, kind=parsed.kind, points=parsed.points, task=parsed.task,
+                                        notebook=path.name, stub=stub, allowed=lists.allowed if lists else (),
+                                        denied=lists.denied if lists else ())
         demo = DEMO_TAG in _tags(cell)
         if demo and (role != "given" or ctype != "code"):
             raise NotebookError(f"{where}: the tag {DEMO_TAG!r} is for given code cells, not a {role} {ctype} cell")
@@ -383,32 +382,76 @@ def rebuild(reference: Reference, answers: dict[str, str], stubbed=(), *, keep_d
     return [c for c in out if not c.demo]
 
 
-_ESCAPES = {"_allow", "_forbid", "_ACTIVE", "_ACTIVE_ID", "__wrapped__", "__closure__", "__kwdefaults__",
-            "__defaults__", "__globals__", "__code__", "reload", "exec", "eval", "compile", "__import__",
-            "importlib", "__builtins__", "__dict__", "__all__"}
+#: Bare names that reach around the run-time guard (code built from text, the module table).
+_ESCAPE_NAMES = {"reload", "exec", "eval", "compile", "__import__", "vars", "__builtins__", "breakpoint"}
+#: Attributes (and strings naming them) that reach inside a function or module past the guard's stand-ins.
+_ESCAPE_ATTRS = {"__wrapped__", "__closure__", "__kwdefaults__", "__defaults__", "__globals__", "__code__",
+                 "__dict__", "__all__", "__builtins__", "__func__", "__self__", "f_globals", "f_back", "f_locals",
+                 "tb_frame", "gi_frame", "cr_frame", "__loader__", "__spec__", "__subclasses__", "__mro__",
+                 "__bases__", "__base__", "py_func", "__getattribute__", "__setattr__", "__delattr__", "__class__",
+                 "__setstate__", "__getstate__", "__reduce__", "__reduce_ex__", "__new__", "__import__", "exec",
+                 "eval", "reload"}
+#: Modules that reach the interpreter's own tables (every object, every frame, raw memory, a module run afresh).
+_ESCAPE_MODULES = {"importlib", "gc", "inspect", "ctypes", "runpy", "marshal", "code", "codeop", "imp", "zipimport"}
+#: Names that start with an underscore and are public all the same (``os._exit``, namedtuple's methods).
+_PUBLIC_UNDERSCORE = {"_exit", "_replace", "_asdict", "_fields", "_make", "_field_defaults"}
 
 
 def _private(name: str) -> bool:
-    return name.startswith("_") and not (name.startswith("__") and name.endswith("__")) and name not in _ESCAPES
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__")) \
+        and name not in _PUBLIC_UNDERSCORE
 
 
 @functools.lru_cache(maxsize=None)
 def common_attributes() -> frozenset:
     """Names that the objects an honest cell uses all the time also have (builtins, containers, strings,
-    numpy, math, matplotlib's pyplot, axes and figures, sympy and its matrices): ``show``, ``update``,
-    ``jacobian``, ``evaluate``, ... A not-allowed name among them is left to the run-time guard, which
-    knows the object called; the static scan would flag ``plt.show()`` or ``d.update()`` as well."""
+    numpy, math, scipy's optimize, linalg, integrate and interpolate, matplotlib's pyplot, axes and figures,
+    sympy and its matrices): ``show``, ``solve``, ``least_squares``, ``jacobian``, ... A course_lib function
+    of that name is left to the run-time guard, which knows the object called; the static scan would flag
+    ``plt.show()`` or ``scipy.optimize.least_squares`` as well."""
     import builtins
     import math
 
     import numpy as np
+    import scipy.integrate
+    import scipy.interpolate
+    import scipy.linalg
+    import scipy.optimize
     import sympy as sp
     from matplotlib import axes, figure, pyplot
 
     return frozenset(name for obj in (builtins, dict, list, set, frozenset, str, bytes, tuple, int, float, complex,
                                       object, type(_private), np, np.ndarray, np.linalg, np.random.Generator, math,
+                                      scipy.optimize, scipy.linalg, scipy.integrate, scipy.interpolate,
                                       pyplot, axes.Axes, figure.Figure, sp, sp.Matrix, sp.Expr, sp.Symbol)
                      for name in dir(obj))
+
+
+@functools.lru_cache(maxsize=None)
+def library_names() -> tuple[frozenset, frozenset]:
+    """The public module-level function and class names of every course_lib module, read from the package's
+    source (so a module whose optional dependency is missing counts too), but for the robot's data classes
+    (``Robot``, ``Link``) and ``course_lib.exercises``: what the static scan refuses as an attribute or an
+    import unless the exercise allows it.  Methods are left to the run-time guard (``x.update`` is too common
+    a word to refuse)."""
+    import ast
+
+    from ..guard import DATA_CLASSES, OPEN_MODULES
+
+    root = Path(__file__).resolve().parents[1]
+    open_files = {root.joinpath(*m.split(".")[1:]).with_suffix(".py") for m in OPEN_MODULES}
+    functions, classes = set(), set()
+    for path in root.rglob("*.py"):
+        if path in open_files:
+            continue
+        try:
+            tree = _parse(path.read_text(encoding="utf-8"))
+        except (OSError, SyntaxError, ValueError):
+            continue
+        for node in tree.body:
+            if node.__class__.__name__ in ("FunctionDef", "AsyncFunctionDef", "ClassDef") and not node.name.startswith("_"):
+                (classes if isinstance(node, ast.ClassDef) else functions).add(node.name)
+    return frozenset(functions), frozenset(classes - {c.rsplit(".", 1)[-1] for c in DATA_CLASSES})
 
 
 def _own_names(tree) -> tuple[set, set]:
@@ -436,6 +479,32 @@ def _own_names(tree) -> tuple[set, set]:
     return names, attrs
 
 
+@functools.lru_cache(maxsize=None)
+def _library_modules() -> frozenset:
+    """``course_lib`` and the last name of each of its modules and packages (``dynamics``, ``viz``, ...): the
+    names under which a notebook reads course_lib's functions as attributes."""
+    root = Path(__file__).resolve().parents[1]
+    names = {"course_lib"}
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root).with_suffix("")
+        names.update(p for p in rel.parts if p.isidentifier() and not p.startswith("_"))
+    return frozenset(names)
+
+
+def _course_lib_aliases(tree) -> set:
+    """Names the cell binds to course_lib or its modules (``import course_lib.dynamics as d``, ``from
+    course_lib import dynamics as d``)."""
+    import ast
+
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.asname for a in node.names if a.asname and a.name.split(".")[0] == "course_lib")
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "course_lib":
+            out.update(a.asname or a.name for a in node.names)
+    return out
+
+
 def _generated_modules() -> frozenset:
     """Module names of the generated dynamics shipped as package data (``data/derived/*.py``): importing one
     by name (after putting its folder on ``sys.path``) gives the same functions as ``codegen.module_for``."""
@@ -444,125 +513,131 @@ def _generated_modules() -> frozenset:
     return frozenset(p.stem for p in data_path("derived").glob("*.py"))
 
 
-def static_scan(source: str, forbidden) -> str:
-    """Names in an exercise cell that its not-allowed list forbids: '' when clean, else the reason.
+def static_scan(source: str, allowed=(), denied=()) -> str:
+    """What an exercise cell uses that its guard refuses: '' when clean, else the reason.
 
-    Flags the plain uses of a forbidden name's last component: an import of it, an attribute
-    (``lagrange.transforms``), a bare name the cell does not bind itself (``transforms = []`` is the
-    student's own), a string that is exactly the name (``getattr(m, "gravity_vector")``); a method
-    (``Class.method``) only as an attribute.  A name that common objects also have
-    (:func:`common_attributes`: ``plt.show()``) is flagged only when imported from course_lib or from its
-    own module; the run-time guard blocks every call of a forbidden object whatever the scan says.
-    In an exercise with a not-allowed list it also flags the ways around the run-time guard
-    (``exec``, ``reload``, ``__wrapped__``, ``__dict__``, ``__all__``, the guard's own functions, an
-    import of a generated module of ``data/derived`` by its name, ...)
-    and any private name reached as an attribute, imported or written as a string
-    (``urdf._common_normal``, ``getattr(urdf, "_common_normal")``): the library's helpers behind a
-    forbidden function answer the exercise as well as the function does.
+    The run-time guard (:mod:`course_lib.guard`) refuses every course_lib call the ALLOWED line does not
+    name; this scan, run on the cell's text before it runs, refuses what the run-time guard cannot see:
+
+    * a course_lib function or class the line does not allow, imported from course_lib or read as an
+      attribute of course_lib, of one of its modules or of a name the cell imported from it
+      (``dynamics.gravity_vector``, ``course_lib.model.compile``), and a class called by its bare name
+      (``Plant(robot)``); a name that the objects of an honest cell also have
+      (:func:`common_attributes`: ``plt.show``, ``scipy.optimize.least_squares``) only when imported from
+      course_lib (``getattr(dynamics, "gravity_vector")`` meets the run-time guard);
+    * an attribute, import or string of a NOT ALLOWED name of another package;
+    * a private name (``urdf._common_normal``) that the cell does not define itself;
+    * the ways around the run-time guard: code built from text (``exec``, ``eval``, ``compile``), the
+      interpreter's tables (``vars``, ``gc``, ``inspect``, ``importlib``, ...), a function's or
+      module's insides (``__wrapped__``, ``__closure__``, ``__globals__``, ``__dict__``, ...), and a
+      generated module of ``data/derived`` imported by its name.
     """
-    import ast
-
-    if not forbidden:
-        return ""
     kept = ["" if ln.lstrip().startswith(("%", "!")) else ln for ln in source.splitlines()]
     try:
-        tree = ast.parse("\n".join(kept))
+        tree = _parse("\n".join(kept))
     except SyntaxError:
         return ""                      # the run reports the syntax error itself
     except Exception as exc:  # noqa: BLE001 - RecursionError, MemoryError, ...: that exercise fails, nothing else
         return _unscannable(exc)
     try:
-        return _scan(tree, forbidden)
+        return _scan(tree, tuple(allowed), tuple(denied))
     except Exception as exc:  # noqa: BLE001 - as above, for a tree too deep to walk
         return _unscannable(exc)
 
 
+def _parse(text: str):
+    """``ast.parse``, once more after a SystemError: Python 3.11.7 raised "AST constructor recursion depth
+    mismatch (before=36, after=20)" on one small cell of the reference in a run of tests/test_grading_course.py
+    whose earlier students' cells had hit the parser's recursion limit; the same text parses the next time."""
+    import ast
+
+    try:
+        return ast.parse(text)
+    except SystemError:
+        return ast.parse(text)
+
+
 def _unscannable(exc: BaseException) -> str:
     why = f"{type(exc).__name__}: {str(exc)[:120]}" if str(exc) else type(exc).__name__
-    return f"your cell could not be scanned for not-allowed names ({why}): simplify it"
+    return f"your cell could not be scanned for what it uses ({why}): simplify it"
 
 
-def _scan(tree, forbidden) -> str:
+def _scan(tree, allowed: tuple, denied: tuple) -> str:
     """:func:`static_scan` on the parsed cell."""
     import ast
 
-    from ..exercises import qualified_name
+    from ..exercises import __all__ as open_names
 
-    banned = {}
-    for n in forbidden:                # a last name shared by a function and methods: the first listed names it
-        banned.setdefault(n.rsplit(".", 1)[-1], n)
-    # a method (Class.method) is flagged only as an attribute (x.output), not as any name `output`, unless
-    # the list also holds a function of that name (model.Model.gravity_vector beside dynamics.gravity_vector)
-    is_method = {n: len(n.split(".")) >= 2 and n.split(".")[-2][:1].isupper() for n in forbidden}
-    methods = ({n.rsplit(".", 1)[-1] for n in forbidden if is_method[n]}
-               - {n.rsplit(".", 1)[-1] for n in forbidden if not is_method[n]})
-    common = common_attributes() & set(banned)
-    homes = {}                         # a common name's owners (qualified), where importing it is the library's
-    for n in forbidden:
-        if n.rsplit(".", 1)[-1] in common:
-            homes.setdefault(n.rsplit(".", 1)[-1], []).append(qualified_name(n).rsplit(".", 1)[0])
+    allowed_last = {n.rsplit(".", 1)[-1] for n in allowed} | {n.split(".")[-2] for n in allowed if n.count(".") >= 2}
+    functions, classes = library_names()
+    refused = (functions | classes) - allowed_last - set(open_names)
+    common = common_attributes()
+    denied_last = {n.rsplit(".", 1)[-1]: n for n in denied}
     own, own_attrs = _own_names(tree)
     generated = _generated_modules()
-
-    def imported(module: str, name: str) -> bool:
-        """Is ``from module import name`` (or ``import module.name``) a forbidden import?"""
-        if name not in banned or name in methods:
-            return False
-        if name not in common:
-            return True
-        return module.startswith("course_lib") or any(module == h or module.startswith(h + ".") or h.startswith(module + ".")
-                                                      for h in homes[name])
-
     found, escapes = [], []
+    modules = _library_modules() | _course_lib_aliases(tree)
+
+    def on_course_lib(node) -> bool:
+        """Is an attribute read on course_lib, one of its modules, or a name the cell imported from it?"""
+        base = node.value
+        while isinstance(base, ast.Attribute):
+            base = base.value
+        return isinstance(base, ast.Name) and base.id in modules
+
+    def word(name: str, *, from_course_lib: bool) -> None:
+        """A name used as an attribute, a string or an import (from course_lib when ``from_course_lib``)."""
+        if name in denied_last:
+            found.append(denied_last[name])
+        elif name in refused and (from_course_lib or name not in common):
+            found.append(f"course_lib's {name}")
+
     for node in ast.walk(tree):
-        names = []
         if isinstance(node, ast.Name):
-            if node.id not in methods and node.id not in common and node.id not in own:
-                names.append(node.id)
-            elif node.id in _ESCAPES:
+            if node.id in _ESCAPE_NAMES and node.id not in own:
                 escapes.append(node.id)
-        elif isinstance(node, ast.Attribute):
-            if node.attr not in common and node.attr not in own_attrs:
-                names.append(node.attr)
-            elif node.attr in _ESCAPES:
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            if node.func.id in classes and node.func.id not in own:      # Plant(robot), a given cell's import
+                word(node.func.id, from_course_lib=False)
+        if isinstance(node, ast.Attribute):
+            if node.attr in denied_last:
+                found.append(denied_last[node.attr])
+            elif node.attr not in own_attrs and on_course_lib(node):
+                word(node.attr, from_course_lib=False)
+            if node.attr in _ESCAPE_ATTRS:
                 escapes.append(node.attr)
-            if _private(node.attr):
+            if _private(node.attr) and node.attr not in own_attrs:
                 escapes.append(f"the private name {node.attr}")
         elif isinstance(node, (ast.Import, ast.ImportFrom)):
             module = (node.module or "") if isinstance(node, ast.ImportFrom) else ""
             for a in node.names:
                 full = f"{module}.{a.name}" if module else a.name
-                top = full.split(".")[0]
-                if top in generated:
-                    escapes.append(f"the generated module {top}")
-                mod, _, last = full.rpartition(".")
-                if imported(mod, last):
-                    found.append(banned[last])
-                for part in (last, a.asname or "", top):
-                    if part in _ESCAPES:
-                        escapes.append(part)
-            parent, _, last = module.rpartition(".")
-            if module and imported(parent, last):
-                found.append(banned[last])
+                parts = full.split(".")
+                if parts[0] in generated:
+                    escapes.append(f"the generated module {parts[0]}")
+                if parts[0] in _ESCAPE_MODULES:
+                    escapes.append(f"the module {parts[0]}")
+                for part in parts[1:]:
+                    word(part, from_course_lib=parts[0] == "course_lib")
+                if isinstance(node, ast.ImportFrom) and node.level:
+                    escapes.append("a relative import")
             escapes += [f"the private name {part}" for a in node.names for part in a.name.split(".") if _private(part)]
-            if module:
-                escapes += [f"the private name {part}" for part in module.split(".") if _private(part)]
-                if module.split(".")[0] in _ESCAPES:
-                    escapes.append(module.split(".")[0])
+            escapes += [f"the private name {part}" for part in module.split(".") if _private(part)]
         elif isinstance(node, ast.Constant) and isinstance(node.value, str):
-            word = node.value.strip()
-            if word in banned and word not in methods and word not in common:
-                names.append(word)
-            if re.fullmatch(r"_[A-Za-z0-9_]+", node.value) and _private(node.value):   # getattr(m, "_helper")
-                escapes.append(f"the private name {node.value}")
-        for n in names:
-            if n in banned:
-                found.append(banned[n])
-            elif n in _ESCAPES:
-                escapes.append(n)
+            text = node.value.strip()
+            if text.isidentifier():
+                if text in denied_last:            # getattr(Rotation, "as_euler"); a course_lib name by getattr
+                    found.append(denied_last[text])    # meets the run-time guard's stand-in
+                if text in _ESCAPE_ATTRS or text in _ESCAPE_NAMES or text in _ESCAPE_MODULES:
+                    escapes.append(text)
+                if _private(text):                 # getattr(m, "_helper")
+                    escapes.append(f"the private name {text}")
+            elif re.fullmatch(r"[A-Za-z_][\w.]*", text) and text.split(".")[0] in _ESCAPE_MODULES | generated:
+                escapes.append(text)               # importlib.import_module-like text, __import__("gc")
     if found:
-        uniq = ", ".join(dict.fromkeys(qualified_name(n) for n in found))
-        return f"your cell uses {uniq}, which this exercise does not allow (write it yourself)"
+        uniq = ", ".join(dict.fromkeys(found))
+        allows = ", ".join(allowed) if allowed else "nothing of course_lib"
+        return f"your cell uses {uniq}, which this exercise does not allow (it allows {allows}): write it yourself"
     if escapes:
         return f"your cell uses {', '.join(dict.fromkeys(escapes))}, which exercise cells may not use"
     return ""

@@ -5,7 +5,7 @@ exercise it belongs to (an exercise cell, its check, its hidden checks; a given 
 charged to the last exercise before it), and the notebook is run again from the start in a fresh
 kernel with that exercise's cell replaced by its stub, so the other exercises are still graded.
 
-Hidden checks run last, after every other cell, each with its exercise's not-allowed list set again:
+Hidden checks run last, after every other cell, each with its exercise's guard (its allowed list) set again:
 once the student's code has been called on hidden inputs it may hold them, so nothing the kernel says
 after that reaches the feedback as text.  A hidden check's error is reported by its type (a built-in
 exception's name, or "an exception") and a dead kernel without its exit code; when a hidden check
@@ -125,9 +125,9 @@ def _keeper():
     return keep
 
 
-def _kernel_call(session, call: str, timeout: float):
-    """Call a function of course_lib.exercises in the kernel (the guard and the hidden seeds)."""
-    return _run(session, f"import course_lib.exercises as __cl_ex\n__cl_ex.{call}\ndel __cl_ex", timeout)
+def _kernel_call(session, call: str, timeout: float, module: str = "exercises"):
+    """Call a function of course_lib.exercises (the seal, the hidden seeds) or course_lib.guard in the kernel."""
+    return _run(session, f"import course_lib.{module} as __cl_ex\n__cl_ex.{call}\ndel __cl_ex", timeout)
 
 
 def _run(session, code: str, timeout: float):
@@ -199,7 +199,8 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
         session = session_factory(workdir, config, kenv)
 
         def guard(call: str):
-            return _kernel_call(session, call, min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
+            return _kernel_call(session, call, min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)),
+                                module="guard")
 
         try:
             try:
@@ -208,10 +209,10 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                 run.error = f"the kernel could not start: {type(exc).__name__}: {str(exc)[:200]}"
                 run.seconds = time.monotonic() - t_start
                 return run
-            if any(e.forbidden for e in reference.exercises.values()):      # before any of the notebook's code
+            if any(not e.manual for e in reference.exercises.values()):      # before any of the notebook's code
                 r = _kernel_call(session, "_seal()", min(config.cell_timeout, max(deadline - time.monotonic(), 1.0)))
                 if r.status != "ok":
-                    run.error = f"could not seal the not-allowed guard: {r.reason}"
+                    run.error = f"could not seal the exercise guard: {r.reason}"
                     run.seconds = time.monotonic() - t_start
                     return run
             last_exercise = None
@@ -226,14 +227,15 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                         break
                     if step == "note":
                         continue
-                names = reference.exercises[cell.exercise].forbidden if cell.exercise else ()
+                ex = reference.exercises[cell.exercise] if cell.exercise else None
+                guarded = ex is not None and not ex.manual
                 if cell.role == "exercise":
                     last_exercise = cell.exercise
-                if cell.role in ("exercise", "hidden") and names:
-                    r = guard(f"_forbid({cell.exercise!r}, {list(names)!r})")
+                if cell.role in ("exercise", "hidden") and guarded:
+                    r = guard(f"_forbid({cell.exercise!r}, {list(ex.allowed)!r}, {list(ex.denied)!r})")
                     if r.status != "ok":
                         why = "it failed after a hidden check" if tainted else r.reason
-                        run.error = f"could not set up the not-allowed list of {cell.exercise}: {why}"
+                        run.error = f"could not set up the allowed list of {cell.exercise}: {why}"
                         break
                 runs = [(None, cell.source)]
                 if cell.role == "hidden":
@@ -292,7 +294,7 @@ def run_notebook(reference: Reference, answers: dict, workdir, config: SessionCo
                         break
                 if fault is not None or run.error is not None:
                     break
-                if names and (cell.role == "hidden" or (cell.role != "given" and last_check.get(cell.exercise, k) == k)):
+                if guarded and (cell.role == "hidden" or (cell.role != "given" and last_check.get(cell.exercise, k) == k)):
                     guard("_allow()")
         finally:
             session.shutdown()
