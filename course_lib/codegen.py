@@ -612,6 +612,12 @@ def load_module(source: str, name: str = "generated_dynamics", filename: str | N
 _MODULES: dict = {}  # (robot digest, method) -> module
 
 
+def loaded_modules() -> tuple:
+    """The generated modules :func:`module_for` has handed out in this session (the exercise guard closes
+    their functions as it closes course_lib's)."""
+    return tuple(_MODULES.values())
+
+
 def module_for(robot, method: str = "newton-euler") -> types.ModuleType:
     """The generated module of exactly this robot: a precomputed one whose ``ROBOT_DIGEST`` matches,
     else one derived now (kept for the session)."""

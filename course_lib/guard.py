@@ -394,6 +394,13 @@ def _make_guard():
                      message=f"is not allowed in {exercise_id}, which allows {listed}: write this part yourself")
         for _, module in _course_modules():
             guard_module(module, exempt)
+        codegen = sys.modules.get("course_lib.codegen")
+        for module in (codegen.loaded_modules() if codegen is not None else ()):
+            for key, value in list(vars(module).items()):     # a generated model's module: course_lib's too
+                if inspect.isfunction(value) and not key.startswith("_"):
+                    new = stand_in(value, f"{module.__name__}.{key} (course_lib's generated dynamics)")
+                    vars(module)[key] = new
+                    patched.append((vars(module), key, value, new))
         for dotted in denied:                             # another package's call that answers the exercise
             found = resolve_name(dotted)
             if found is None:

@@ -265,3 +265,16 @@ def test_the_hooks_switch_the_guard_on_for_an_exercise_and_its_checks_only():
             assert guard._active() is None
     finally:
         guard._guard_off()
+
+
+def test_the_generated_modules_a_model_holds_are_closed_too(on):
+    """A generated-backend model (a given cell's) holds its generated module; the module's functions are
+    course_lib's dynamics under another module name, closed like the rest, while the model itself may use them
+    (it is the library's call)."""
+    model = course_lib.compile(ARM, "generated")
+    g = model.gravity_vector(Q)
+    notebook("", gen=model.module)
+    on("model.Model.gravity_vector", "model.GeneratedModel.gravity_vector")
+    with pytest.raises(NotAllowedError, match="gravity_vector \\(course_lib's generated dynamics\\) is not allowed in ex00_9"):
+        notebook("gen.gravity_vector(Q)")
+    assert np.allclose(notebook("r = model.gravity_vector(Q)", model=model)["r"], g)
