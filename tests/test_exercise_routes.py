@@ -9,7 +9,8 @@ exercise.  The test checks each twice: without the guard the call gives the libr
 is real), and under the notebook's own ALLOWED and NOT ALLOWED lines, reached by a name built at run time
 (past the static scan) from the notebook's code, it raises NotAllowedError; the static scan refuses its
 plain form where it names a course_lib function or class (a method alone is the run-time guard's).  Before
-the allowed lists each of these was a hole found and listed by hand (the old test held 66 such cases).
+the allowed lists each of these was a hole found and listed by hand (the old test held 91 such cases;
+all 91 are refused by the allowed lists, which name none of them).
 """
 import dataclasses
 
