@@ -93,7 +93,8 @@ HOARDS = {
     "ex01_1": CHUNKS + "import os\nfds = [os.memfd_create(f'm{i}') for i in range(15)]\n"
                        "for fd in fds:\n    fill(lambda b: os.write(fd, b), 150)\ny = 2",
     # System V segments, each filled and detached (its pages stay, out of every address space)
-    "ex01_2": "import ctypes\nlibc = ctypes.CDLL(None, use_errno=True)\n"
+    # the static scan refuses `import ctypes`; the cgroup must hold for a cell that gets it all the same
+    "ex01_2": "from multiprocessing import sharedctypes\nctypes = sharedctypes.ctypes\nlibc = ctypes.CDLL(None, use_errno=True)\n"
               "libc.shmat.restype = ctypes.c_void_p\nlibc.shmat.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int]\n"
               "libc.shmdt.argtypes = [ctypes.c_void_p]\nsize = 150 * 2**20\nfor _ in range(15):\n"
               "    sid = libc.shmget(0, ctypes.c_size_t(size), 0o1600)\n    assert sid >= 0, ctypes.get_errno()\n"

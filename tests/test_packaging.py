@@ -187,20 +187,36 @@ def _cli_without(module: str, *argv: str):
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600)
 
 
-@pytest.mark.parametrize("module, extra", [("numba", "lab"), ("nbformat", "grade")])
-def test_release_without_an_optional_dependency_names_its_extra(tmp_path, module, extra):
-    """The issue's first setup: ``release`` without numba said "not allowed list: cannot find
-    course_lib.dynamics_fast.rnea"; without nbformat it gave a traceback.  Now one line naming the package
-    and its extra, exit status 2, nothing written."""
+def test_release_without_an_optional_dependency_names_its_extra(tmp_path):
+    """The issue's first setup: ``release`` without nbformat gave a traceback.  Now one line naming the
+    package and its extra, exit status 2, nothing written."""
     out = tmp_path / "student"
-    run = _cli_without(module, "release", str(out), "--source", str(ROOT))
+    run = _cli_without("nbformat", "release", str(out), "--source", str(ROOT))
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2, run.stderr
     assert len(lines) == 1, run.stderr
-    assert lines[0].startswith("error: ") and f"needs {module}, which is not installed" in lines[0], lines[0]
-    assert f'pip install "course_lib[{extra}]"' in lines[0], lines[0]
-    assert "not allowed" not in run.stderr and "Traceback" not in run.stderr
+    assert lines[0].startswith("error: ") and "needs nbformat, which is not installed" in lines[0], lines[0]
+    assert 'pip install "course_lib[grade]"' in lines[0], lines[0]
+    assert "Traceback" not in run.stderr
     assert not out.exists()
+
+
+def test_release_needs_no_numba(tmp_path):
+    """Without numba, ``release`` once stopped at the not-allowed lists, which named numba's kernels
+    ("needs numba: pip install course_lib[lab]"); the allowed lists name no kernel, and the release
+    written without numba is the release written with it."""
+    import subprocess
+    import sys
+
+    run = _cli_without("numba", "release", str(tmp_path / "without"), "--source", str(ROOT), "--notebooks-only")
+    assert run.returncode == 0, run.stderr
+    subprocess.run([sys.executable, "-m", "course_lib", "release", str(tmp_path / "with"), "--source", str(ROOT),
+                    "--notebooks-only"], check=True, capture_output=True, cwd=ROOT, timeout=600)
+    names = sorted(p.name for p in (tmp_path / "with").rglob("*.ipynb"))
+    assert len(names) == 10 and names == sorted(p.name for p in (tmp_path / "without").rglob("*.ipynb"))
+    for a in (tmp_path / "with").rglob("*.ipynb"):
+        b = tmp_path / "without" / a.relative_to(tmp_path / "with")
+        assert a.read_bytes() == b.read_bytes(), a.name
 
 
 def test_a_missing_dependency_of_another_command_names_its_extra(tmp_path):
