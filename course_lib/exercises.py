@@ -667,7 +667,7 @@ def check_true(exercise_id: str, condition, *, hint: str = "") -> None:
 # ----------------------------------------------------------------------------------------------------
 # The guard (course_lib.guard) and its seal
 # ----------------------------------------------------------------------------------------------------
-from .guard import NotAllowedError, guard_lists, qualified_name, resolve_name  # noqa: E402
+from .guard import NotAllowedError, guard_lists, install_hooks, qualified_name, resolve_name  # noqa: E402
 
 #: The names the grader's guard rests on, which :func:`_seal` makes impossible to replace or delete as module
 #: attributes, here and in course_lib.guard.
@@ -703,7 +703,5 @@ def _seal() -> None:
     sys.modules[__name__].__class__ = _SealedModule
     guard.__class__ = _SealedModule
 
-
-from .guard import install_hooks  # noqa: E402
 
 install_hooks()

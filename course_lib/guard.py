@@ -221,6 +221,23 @@ def _make_guard():
     modules = []                              # (module, its class before) to put back
     failures = []                             # what could not be guarded (tests assert it stays empty)
 
+    def swap(owner, key, original, new, failure: str | None = None) -> bool:
+        """Put ``new`` at ``owner[key]`` (a dictionary) or ``owner.key``, recorded for :func:`allow` to put
+        ``original`` back.  With ``failure`` (what is being guarded), an owner that refuses the attribute is
+        recorded in ``failures`` and False returned; without it, the error is raised."""
+        try:
+            if isinstance(owner, dict):
+                owner[key] = new
+            else:
+                setattr(owner, key, new)
+        except (AttributeError, TypeError) as exc:
+            if failure is None:
+                raise
+            failures.append(f"{failure}: {exc}")
+            return False
+        patched.append((owner, key, original, new))
+        return True
+
     def stand_in(original, qualified: str):
         def blocked_call(*a, **k):
             if state["on"] is not None and _from_student():
@@ -288,14 +305,8 @@ def _make_guard():
                 new = classmethod(stand_in(raw.__func__, qual))
             elif inspect.isfunction(raw) or (callable(raw) and not isinstance(raw, type)):
                 new = stand_in(raw, qual)
-            if new is None:
+            if new is None or not swap(cls, key, raw, new, qual):
                 continue
-            try:
-                setattr(cls, key, new)
-            except (AttributeError, TypeError) as exc:
-                failures.append(f"{qual}: {exc}")
-                continue
-            patched.append((cls, key, raw, new))
             func = getattr(raw, "__func__", raw)
             methods[id(func)] = (func, getattr(new, "__func__", new))
 
@@ -303,21 +314,8 @@ def _make_guard():
         """The notebook may not set or delete attributes of a course_lib object while the guard is on (a model
         whose method it replaced by a callable of its own would call that callable from the library)."""
         for key in ("__setattr__", "__delattr__"):
-            own = vars(cls).get(key, _ABSENT)
-            inherited = getattr(cls, key)
-            message = f"{cls.__module__}.{cls.__qualname__}: changing a course_lib object"
-
-            def write(self, *args, _inherited=inherited, _message=message):
-                if state["on"] is not None and _from_student():
-                    raise NotAllowedError(f"{_message} {state['message']}")
-                return _inherited(self, *args)
-
-            try:
-                setattr(cls, key, write)
-            except (AttributeError, TypeError) as exc:
-                failures.append(f"{cls.__qualname__}.{key}: {exc}")
-                continue
-            patched.append((cls, key, own, write))
+            write = stand_in(getattr(cls, key), f"{cls.__module__}.{cls.__qualname__}: changing a course_lib object")
+            swap(cls, key, vars(cls).get(key, _ABSENT), write, f"{cls.__qualname__}.{key}")
 
     def guard_module(module, exempt: set) -> None:
         if type(module) is not types.ModuleType:          # a module with a class of its own is left to it
@@ -331,10 +329,8 @@ def _make_guard():
                 continue
             if id(value) not in blocked:
                 blocked[id(value)] = (value, stand_in(value, name_of(value, f"{module.__name__}.{key}")))
-            if not hasattr(value, "py_func"):          # a numba kernel stays in the dictionary, where the
-                new = blocked[id(value)][1]             # kernels that call it find it when they compile
-                vars(module)[key] = new
-                patched.append((vars(module), key, value, new))
+            if not hasattr(value, "py_func"):   # a numba kernel stays in the dictionary, where the kernels that
+                swap(vars(module), key, value, blocked[id(value)][1])          # call it find it when they compile
         modules.append((module, type(module)))
         module.__class__ = GuardedModule
 
@@ -350,8 +346,7 @@ def _make_guard():
                 if hit is not None and hit[0] is value.__func__ and callable(hit[1]):
                     new = types.MethodType(hit[1], value.__self__)
             if new is not None:
-                ns[key] = new
-                patched.append((ns, key, value, new))
+                swap(ns, key, value, new)
 
     class Finder(importlib.abc.MetaPathFinder):
         """A course_lib module imported while the guard is on is guarded as soon as it has run."""
@@ -398,9 +393,8 @@ def _make_guard():
         for module in (codegen.loaded_modules() if codegen is not None else ()):
             for key, value in list(vars(module).items()):     # a generated model's module: course_lib's too
                 if inspect.isfunction(value) and not key.startswith("_"):
-                    new = stand_in(value, f"{module.__name__}.{key} (course_lib's generated dynamics)")
-                    vars(module)[key] = new
-                    patched.append((vars(module), key, value, new))
+                    swap(vars(module), key, value,
+                         stand_in(value, f"{module.__name__}.{key} (course_lib's generated dynamics)"))
         for dotted in denied:                             # another package's call that answers the exercise
             found = resolve_name(dotted)
             if found is None:
@@ -414,8 +408,7 @@ def _make_guard():
             for place in dict.fromkeys(places):
                 for key, value in list(vars(place).items()):
                     if value is original:
-                        patched.append((place, key, value, new))
-                        setattr(place, key, new)
+                        swap(place, key, value, new)
             blocked[id(original)] = (original, new)
         main = sys.modules.get("__main__")
         spaces = [vars(main)] if main is not None else []

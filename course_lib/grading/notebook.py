@@ -449,7 +449,7 @@ def library_names() -> tuple[frozenset, frozenset]:
         except (OSError, SyntaxError, ValueError):
             continue
         for node in tree.body:
-            if node.__class__.__name__ in ("FunctionDef", "AsyncFunctionDef", "ClassDef") and not node.name.startswith("_"):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
                 (classes if isinstance(node, ast.ClassDef) else functions).add(node.name)
     return frozenset(functions), frozenset(classes - {c.rsplit(".", 1)[-1] for c in DATA_CLASSES})
 
@@ -600,9 +600,7 @@ def _scan(tree, allowed: tuple, denied: tuple) -> str:
             if node.func.id in classes and node.func.id not in own:      # Plant(robot), a given cell's import
                 word(node.func.id, from_course_lib=False)
         if isinstance(node, ast.Attribute):
-            if node.attr in denied_last:
-                found.append(denied_last[node.attr])
-            elif node.attr not in own_attrs and on_course_lib(node):
+            if node.attr in denied_last or (node.attr not in own_attrs and on_course_lib(node)):
                 word(node.attr, from_course_lib=False)
             if node.attr in _ESCAPE_ATTRS:
                 escapes.append(node.attr)
