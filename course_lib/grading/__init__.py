@@ -356,7 +356,8 @@ def _cmd_export_nbgrader(args) -> int:
     try:
         course = course_folder(args.source)
         print(f"instructor notebooks: {course.notebooks} ({course.found})")
-        written = export_nbgrader(args.out, course.notebooks, course_id=args.course_id, only=args.only)
+        written = export_nbgrader(args.out, course.notebooks, course_id=args.course_id, only=args.only,
+                                  cache_dir=args.cache_dir)
     except (GradingSetupError, OSError) as exc:
         return _error(exc)
     out = Path(args.out).absolute()
@@ -426,6 +427,9 @@ def add_commands(sub) -> None:
                         "current folder, docs/grading.md)")
     e.add_argument("--course-id", default="robot-dynamics")
     e.add_argument("--only", nargs="+", default=None, metavar="NOTEBOOK", help="export only these notebooks")
+    e.add_argument("--cache-dir", default=None,
+                   help="a grading cache (as grade's --cache-dir) to take the numba kernels and the reference's "
+                        "runs from and keep them in (default: a temporary one, compiled and run afresh)")
     e.set_defaults(func=_cmd_export_nbgrader)
 
 
