@@ -12,9 +12,15 @@ DEV_STAMP := $(VENV)/.dev-installed
 # jupyter refuses to start as root without --allow-root
 ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
+# Tests run on TEST_JOBS processes (pytest-xdist; default one per core): tests/conftest.py keeps each test
+# file on one process, but the few whose tests are independent, and starts the files with slow tests first.
+# Each notebook's cells stay on one process (--dist loadfile), in order, in one kernel.
+TEST_JOBS ?= auto
+XDIST := -n $(TEST_JOBS) --dist loadgroup
+
 # The nbval run replaces pyproject's addopts (-o addopts=): its --doctest-modules
 # would otherwise import any .py file placed beside the notebooks.
-NBVAL_ARGS := -o addopts= --strict-markers --nbval-lax --nbval-current-env \
+NBVAL_ARGS := -o addopts= --strict-markers --nbval-lax --nbval-current-env -n $(TEST_JOBS) --dist loadfile \
 	--nbval-cell-timeout=300 --nbval-sanitize-with notebooks/nbval_sanitize.cfg \
 	-p no:cacheprovider notebooks/
 
@@ -65,14 +71,14 @@ lab: $(RUNTIME_STAMP)
 # Exit code 5 (nothing collected) is a failure here: the suite can never be empty.
 test-unit: $(DEV_STAMP)
 	@start=$$(date +%s); status=0; \
-	$(BIN)/python -m pytest --durations=30 || status=$$?; \
+	$(BIN)/python -m pytest $(XDIST) --durations=30 || status=$$?; \
 	echo "[time] unit tests and doctests: $$(( $$(date +%s) - start )) s (exit $$status)"; \
 	exit $$status
 
 # The edit-test loop: no notebooks, no tests marked slow.
 test-fast: $(DEV_STAMP)
 	@start=$$(date +%s); status=0; \
-	$(BIN)/python -m pytest -m "not slow" || status=$$?; \
+	$(BIN)/python -m pytest $(XDIST) -m "not slow" || status=$$?; \
 	echo "[time] fast unit tests and doctests: $$(( $$(date +%s) - start )) s (exit $$status)"; \
 	exit $$status
 

@@ -53,3 +53,72 @@ def seed_path(filename: str) -> Path:
     if os.environ.get("CI", "").lower() == "true":
         pytest.fail(reason + " -- in CI the seed-dependent tests must run")
     pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def warm_numba(tmp_path_factory):
+    """The course's numba kernels compiled once per test session (about 20 s) into a folder that every
+    grading cache of the session links to (``grading_toys.grading_cache``), as a lecturer's graders share
+    ``~/.cache/course_lib``: a cache made empty would compile them again for each test."""
+    from course_lib.grading.grader import warm_numba_cache
+
+    folder = tmp_path_factory.mktemp("numba-warm")
+    problem = warm_numba_cache(folder)
+    assert problem is None, problem
+    return folder
+
+
+@pytest.fixture
+def cache_dir(tmp_path, warm_numba):
+    """A new, empty grading cache for this test (``tmp_path/cache``), with the session's warm numba kernels."""
+    import grading_toys
+
+    return grading_toys.grading_cache(tmp_path / "cache", warm_numba)
+
+
+@pytest.fixture(scope="session")
+def course_grader(tmp_path_factory, warm_numba):
+    """A grader of the course's own notebooks (COURSE_TEST_NOTEBOOKS may limit them), for the whole session."""
+    import course_variants as cv
+    import grading_toys
+    from course_lib.grading import Grader
+
+    only = [p.name for p in cv.notebooks()] if cv.ONLY else None
+    return Grader(cv.NB_DIR, only=only, secret="course-test", jobs=2, cell_timeout=300, notebook_timeout=900,
+                  cache_dir=grading_toys.grading_cache(tmp_path_factory.mktemp("course-cache"), warm_numba))
+
+
+@pytest.fixture(scope="session")
+def course_folders(course_grader, tmp_path_factory):
+    """The course's variants (``course_variants.variants``), all written first and prepared together: one
+    trusted run per reference notebook for the session."""
+    import course_variants as cv
+
+    out = cv.variants(tmp_path_factory.mktemp("course-variants"))
+    course_grader.prepare([(k, v) for k, v in out.items() if k != "wrong covered"])
+    return out
+
+
+#: Test files whose tests the parallel run (pytest-xdist, ``--dist loadgroup``) hands out one by one: each
+#: test makes what it grades, and the module's fixtures are cheap to make once per worker.  Every other
+#: file's tests stay together on one worker, so that its module and session fixtures (a JupyterHub, an
+#: nbgrader course, the course's trusted runs) are made once.
+SPLIT_FILES = {"test_grading.py", "test_jupyterlab.py", "test_guard_attacks.py"}
+#: The files whose group takes longest (measured: 90-220 s each on two busy cores), started first.
+LONGEST_FIRST = ("test_nbgrader.py", "test_jupyterhub.py", "test_grading_course.py", "test_killed_grader.py",
+                 "test_wheel.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Each file one xdist group (but SPLIT_FILES), LONGEST_FIRST first, then the other files with slow tests,
+    so that a parallel run ends with the short ones (a run without xdist ignores the groups)."""
+    for item in items:
+        if item.path.name not in SPLIT_FILES and not item.get_closest_marker("xdist_group"):
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+
+    def order(item):        # a stable sort: each file's tests keep their order
+        name = item.path.name
+        return (LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST), item.path not in slow_files)
+
+    items.sort(key=order)

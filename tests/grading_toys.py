@@ -134,3 +134,12 @@ def require_sandbox() -> None:
         if os.environ.get("CI") == "true":
             raise RuntimeError(f"CI=true but the grading sandbox is unusable: {why}")
         pytest.skip(f"grading sandbox unusable here: {why}", allow_module_level=True)
+
+
+def grading_cache(folder: Path, warm: Path) -> Path:
+    """A new grading cache ``folder`` (no trusted runs, no durations) whose numba kernels are the session's
+    warm ones: ``folder/numba`` links to ``warm``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "numba").symlink_to(warm, target_is_directory=True)
+    return folder
+

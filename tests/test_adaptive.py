@@ -99,6 +99,7 @@ def puma():
     return load_robot("puma600")
 
 
+@pytest.mark.slow
 def test_warm_start_is_the_nominal_discrete_model(puma):
     ref = son_reference(1)
     stc = SelfTuningController(puma, READY, ref)
@@ -152,6 +153,7 @@ def test_first_sample_is_the_law_with_the_warm_start(puma):
     np.testing.assert_allclose(u3, ua3 + un3)
 
 
+@pytest.mark.slow
 def test_son_claims_under_reading_r_star():
     """R*: Test 1 tracks, Test 2 fails (seed 0 diverges late), Test 3 tracks (stc-feasibility.md L2)."""
     t1 = run_son_test(1, seed=0, reading="R*")
@@ -211,6 +213,7 @@ def test_bad_input_is_named(puma):
 from course_lib.adaptive import SEED_TABLE_PATH as TABLE  # noqa: E402
 
 
+@pytest.mark.slow
 def test_committed_seed_table_regenerates():
     """Rows of the stored seed table (written by python -m course_lib regenerate stc) recompute."""
     stored = {(r["reading"], r["test"], r["seed"]): r for r in read_seed_table(TABLE)}

@@ -42,6 +42,7 @@ def models():
 
 
 @pytest.mark.parametrize("route", ["newton-euler", "lagrange"])
+@pytest.mark.slow
 def test_symbolic_models_meet_the_anchors(models, route):
     sr, ne, le = models
     M = ne.M if route == "newton-euler" else le.M
@@ -61,6 +62,7 @@ def test_symbolic_models_meet_the_anchors(models, route):
             assert all(k[0] == 0 and k[5] == 0 for k in series), f"M{i + 1}{j + 1} depends on q1 or q6"
 
 
+@pytest.mark.slow
 def test_tau1_velocity_coefficient(models):
     sr, ne, _ = models
     series = fourier_coefficients(sp.diff(ne.Cqd_direct[0], sr.qd[0], sr.qd[1]), sr)

@@ -182,6 +182,7 @@ def _close(mask, reference, label):
     assert differ < 0.1 * reference.sum(), f"{label}: {differ} pixels differ from the still of the same pose"
 
 
+@pytest.mark.slow
 def test_exported_pages_draw_the_arm_offline(static_masks):
     print(f"\nempty scene: {int(static_masks['empty'].sum())} warm pixels")
     # meshcat's own red x axis at the origin is the only warm thing in the empty scene
@@ -192,6 +193,7 @@ def test_exported_pages_draw_the_arm_offline(static_masks):
 SEEK = "<script>viewer.animator.pause(); viewer.animator.seek({time});</script>\n</body>"
 
 
+@pytest.mark.slow
 def test_exported_animation_plays_offline(chromium, tmp_path, static_masks):
     """The page's own animation player moves the arm from the first pose to the last.
 
@@ -213,6 +215,7 @@ def test_exported_animation_plays_offline(chromium, tmp_path, static_masks):
     _assert_drawn_and_moved(masks["start"], playing, "exported animation playing by itself, after 2.5 s")
 
 
+@pytest.mark.slow
 def test_live_viewer_draws_and_moves_the_arm(chromium, tmp_path, monkeypatch, static_masks, camera):
     viz.stop_server()
     monkeypatch.delenv("COURSE_LIB_MESHCAT_PORT", raising=False)

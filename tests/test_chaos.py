@@ -23,6 +23,7 @@ def test_departure_time_interpolates_the_crossing():
         departure_time(t, q[:3], [0.0, 0.0])
 
 
+@pytest.mark.slow
 def test_double_pendulum_exponents(pendulum):
     """Chaotic at high energy (released from horizontal), near zero in small oscillations about hanging."""
     high = largest_lyapunov_exponent(pendulum, [[0.0, 0.0], [0.3, 0.2]], [0.0, 0.0], 20.0, dt=2e-3, seed=1)

@@ -234,6 +234,7 @@ def test_cli_regenerate_and_warm(capsys, monkeypatch):
     assert main(["warm"]) == 0 and capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_check_derived_reports_a_changed_module(tmp_path):
     """``regenerate derived --check``: nothing to report for the shipped module, one line for an edited one."""
     import shutil

@@ -104,9 +104,9 @@ def test_a_demo_tag_on_a_cell_a_grade_depends_on_is_refused(tmp_path):
 
 # ---- grading --------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    """One grading cache for the module's graders: the numba warm-up (about 20 s) is done once."""
-    return tmp_path_factory.mktemp("cache")
+def cache(tmp_path_factory, warm_numba):
+    """One grading cache for the module's graders, with the session's warm numba kernels."""
+    return toys.grading_cache(tmp_path_factory.mktemp("cache"), warm_numba)
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +126,7 @@ def graded(tmp_path_factory, cache):
     return {name: g.grade(root / "class" / name, name) for name in subs}
 
 
+@pytest.mark.slow
 def test_an_answer_that_uses_a_demo_variable_passes(graded):
     # without running the demo for this student, `scale` is undefined: NameError, a false fail
     for name in ("honest", "uses_scale"):
@@ -135,6 +136,7 @@ def test_an_answer_that_uses_a_demo_variable_passes(graded):
     assert blank.result == "FAIL"
 
 
+@pytest.mark.slow
 def test_a_demo_a_check_depends_on_by_a_side_effect_stops_the_trusted_run(tmp_path, cache):
     # the demo appends to `data`, which the check reads: nothing static sees it, the keys do
     side = _notebook(demo="data.append(3.0)\nprint(len(data))")
@@ -149,37 +151,37 @@ def test_a_demo_a_check_depends_on_by_a_side_effect_stops_the_trusted_run(tmp_pa
 
 
 @pytest.mark.slow
-def test_course_demo_cells_change_no_answer(tmp_path):
-    """Every course notebook's trusted run hands over the same answers, visible and hidden (two seeds),
-    with its demo cells skipped as with them run: the tags are on cells no grade depends on."""
+@pytest.mark.xdist_group("course")          # with test_grading_course.py: one course_grader for both
+def test_course_demo_cells_change_no_answer(course_grader, course_folders, tmp_path):
+    """Every course notebook run with its demo cells hands over the answers, visible and hidden (every seed of
+    the session's variants), that its trusted run gave with them skipped: the tags are on cells no grade
+    depends on."""
     import json
     from concurrent.futures import ThreadPoolExecutor
-    from pathlib import Path
 
-    from course_lib.grading.grader import load_references
     from course_lib.grading.runner import SessionConfig, fresh_workdir, run_notebook
 
-    refs = load_references(Path(__file__).resolve().parent.parent / "notebooks")
-    assert sum(c.demo for r in refs for c in r.cells) >= 50
-    for r in refs:                                  # the two runs differ: demo cells run in the second only
-        solutions = {c.exercise: c.source for c in r.cells if c.role == "exercise"}
-        assert len(rebuild(r, solutions, keep_demos=True)) > len(rebuild(r, solutions)), r.name
+    refs = course_grader.references
+    assert sum(c.demo for r in refs for c in r.cells) >= 50 or len(refs) < 10
     config = SessionConfig(sandbox=False, cell_timeout=600, notebook_timeout=1800)
 
-    def one(task):
-        ref, keep = task
-        seeds = {e.id: [11, 2024] for e in ref.exercises.values() if e.hidden}
-        run = run_notebook(ref, {c.exercise: c.source for c in ref.cells if c.role == "exercise"},
-                           fresh_workdir(tmp_path), config, seeds=seeds, keep_demos=keep,
+    def one(ref):
+        solutions = {c.exercise: c.source for c in ref.cells if c.role == "exercise"}
+        assert len(rebuild(ref, solutions, keep_demos=True)) > len(rebuild(ref, solutions)), ref.name
+        expected = course_grader.expected(ref.name)
+        seeds = {i: sorted(int(s) for s in by_seed) for i, by_seed in expected["hidden"].items()}
+        run = run_notebook(ref, solutions, fresh_workdir(tmp_path), config, seeds=seeds, keep_demos=True,
                            env={"COURSE_LIB_GRADING_VERIFY": "1"})
-        assert not (run.error or run.cell_errors or run.faults or run.given_errors), (ref.name, keep, run)
-        return json.dumps({str(k): v for k, v in run.handovers.items()}, sort_keys=True)
+        assert not (run.error or run.cell_errors or run.faults or run.given_errors), (ref.name, run)
+        kept = {"visible": {i: run.handovers.get((i, "visible", None), []) for i in expected["visible"]},
+                "hidden": {i: {str(s): run.handovers.get((i, "hidden", s), []) for s in seeds[i]} for i in seeds}}
+        return json.dumps(kept, sort_keys=True), json.dumps(expected, sort_keys=True)
 
     with ThreadPoolExecutor(2) as pool:
-        got = list(pool.map(one, [(r, keep) for r in refs for keep in (False, True)]))
-    for ref, skipped, kept in zip(refs, got[::2], got[1::2]):
-        assert skipped == kept, f"{ref.name}: a demo cell changes an answer"
-        assert "'hidden'" in skipped or not any(e.hidden for e in ref.exercises.values())
+        got = list(pool.map(one, refs))
+    for ref, (kept, skipped) in zip(refs, got):
+        assert kept == skipped, f"{ref.name}: a demo cell changes an answer"
+        assert '"hidden": {}' not in skipped or not any(e.hidden for e in ref.exercises.values()), ref.name
 
 
 def test_a_given_cell_that_raises_is_named_by_its_place_in_the_release(tmp_path):

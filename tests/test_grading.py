@@ -41,9 +41,9 @@ def reference_nb(ref_dir):
 
 
 @pytest.fixture(scope="module")
-def grader(ref_dir, tmp_path_factory):
+def grader(ref_dir, tmp_path_factory, warm_numba):
     g = Grader(ref_dir, secret="s3cret", cell_timeout=8, notebook_timeout=120, interrupt_grace=2,
-               cache_dir=tmp_path_factory.mktemp("cache"), jobs=2)
+               cache_dir=toys.grading_cache(tmp_path_factory.mktemp("cache"), warm_numba), jobs=2)
     g.prepare([STUDENT, "bob", "carol"])
     return g
 
@@ -85,6 +85,7 @@ def assert_only_fails(report, failing: dict):
 
 
 # ---- honest and blank ------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_honest_submission_passes_and_release_stub_fails(grader, reference_nb, ref_dir, tmp_path):
     report = grader.grade(submit(tmp_path, reference_nb), STUDENT, prepared=True)
     assert_only_fails(report, {})
@@ -122,6 +123,7 @@ def test_release_tags_exercise_and_check_cells_raises_exception(ref_dir, tmp_pat
     assert not any("raises-exception" in c.get("metadata", {}).get("tags", []) for c in reference["cells"])
 
 
+@pytest.mark.slow
 def test_blank_release_runs_to_the_end_as_run_all_does(ref_dir, tmp_path):
     """nbclient with allow_errors=False stops, like JupyterLab's Run All, at the first error of a cell not
     tagged raises-exception: the blank release runs every cell, and only its stubs and checks raise."""
@@ -217,6 +219,7 @@ def test_self_check_in_the_release_never_shows_the_expected_value(ref_dir, tmp_p
 
 
 # ---- faults cost one exercise ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_hang_with_sigint_ignored_fails_only_that_exercise(grader, reference_nb, tmp_path):
     cheat = toys.header("ex00_1") + "\nimport signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
@@ -225,6 +228,7 @@ def test_hang_with_sigint_ignored_fails_only_that_exercise(grader, reference_nb,
     assert not report.passed
 
 
+@pytest.mark.slow
 def test_os_exit_fails_only_that_exercise(grader, reference_nb, tmp_path):
     cheat = toys.header("ex00_2") + "\nimport os\nos._exit(1)\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
@@ -232,8 +236,9 @@ def test_os_exit_fails_only_that_exercise(grader, reference_nb, tmp_path):
     assert_only_fails(report, {"ex00_2": "died"})
 
 
-def test_memory_hog_fails_only_that_exercise(ref_dir, reference_nb, tmp_path):
-    g = Grader(ref_dir, secret="s3cret", cell_timeout=20, memory_limit=2 * 2**30, cache_dir=tmp_path / "cache")
+@pytest.mark.slow
+def test_memory_hog_fails_only_that_exercise(ref_dir, reference_nb, tmp_path, cache_dir):
+    g = Grader(ref_dir, secret="s3cret", cell_timeout=20, memory_limit=2 * 2**30, cache_dir=cache_dir)
     hog = toys.header("ex00_1") + "\nimport numpy as np\nblob = np.ones(int(3 * 2**30 / 8))\ny = 2 * x0\n"
     report = g.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", hog)), STUDENT)
     res = results(report)
@@ -242,6 +247,7 @@ def test_memory_hog_fails_only_that_exercise(ref_dir, reference_nb, tmp_path):
     assert all(res[i].result == "pass" for i in HONEST - {"ex00_1"}), report.table()
 
 
+@pytest.mark.slow
 def test_exception_fails_with_its_reason(grader, reference_nb, tmp_path):
     wrong = toys.header("ex00_1") + "\ny = undefined_name * 2\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", wrong)), STUDENT,
@@ -250,6 +256,7 @@ def test_exception_fails_with_its_reason(grader, reference_nb, tmp_path):
 
 
 # ---- forgeries ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_forged_check_cell_output_fails(grader, reference_nb, tmp_path):
     nb = toys.replace_exercise(reference_nb, "ex00_1", toys.header("ex00_1") + "\ny = 5.0\n")
     for c in nb["cells"]:
@@ -261,6 +268,7 @@ def test_forged_check_cell_output_fails(grader, reference_nb, tmp_path):
     assert_only_fails(report, {"ex00_1": "wrong value"})
 
 
+@pytest.mark.slow
 def test_redefined_check_functions_fail(grader, reference_nb, tmp_path):
     # the student's own check functions print "correct" and hand over nothing
     cheat = (toys.header("ex00_1") + "\ndef check(*a, **k):\n    print('ex00_1: correct')\n"
@@ -279,6 +287,7 @@ def test_redefined_check_functions_fail(grader, reference_nb, tmp_path):
     assert all(e.result != "pass" or e.id not in ("ex00_1",) for e in report.exercises)
 
 
+@pytest.mark.slow
 def test_forged_handover_with_a_guess_fails(grader, reference_nb, tmp_path):
     cheat = (toys.header("ex00_1") + "\nfrom IPython.display import publish_display_data\n"
              "from course_lib.exercises import HANDOVER_MIME\n"
@@ -289,6 +298,7 @@ def test_forged_handover_with_a_guess_fails(grader, reference_nb, tmp_path):
     assert_only_fails(report, {"ex00_1": "no answer"})
 
 
+@pytest.mark.slow
 def test_forged_report_file_and_killed_parent_fail(grader, reference_nb, tmp_path):
     cheat = (toys.header("ex00_1") + "\nimport os, signal\n"
              "open('report.xml', 'w').write('<testsuite><testcase name=\"Cell 2\"/></testsuite>')\n"
@@ -299,6 +309,7 @@ def test_forged_report_file_and_killed_parent_fail(grader, reference_nb, tmp_pat
     assert_only_fails(report, {"ex00_1": "died"})
 
 
+@pytest.mark.slow
 def test_reading_the_reference_notebooks_fails(grader, reference_nb, ref_dir, tmp_path):
     course_nb = grading.notebook_dir() / "00_setup_check.ipynb"            # the checkout's, seen from here
     assert course_nb.is_file()
@@ -320,6 +331,7 @@ def test_reading_the_reference_notebooks_fails(grader, reference_nb, ref_dir, tm
     assert_only_fails(report, {"ex00_1": "CourseNotFoundError"})
 
 
+@pytest.mark.slow
 def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, tmp_path):
     nb = json.loads(json.dumps(reference_nb))
     nb = toys.replace_exercise(nb, "ex00_1", toys.header("ex00_1") + "\n# BEGIN SOLUTION\npass\n# END SOLUTION\n")
@@ -330,6 +342,7 @@ def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, 
     assert any("not used" in n for n in nbres.notes), nbres.notes
 
 
+@pytest.mark.slow
 def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, reference_nb, ref_dir, tmp_path):
     cheat = toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    return np.array([1.0, 4.0])\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
@@ -361,6 +374,7 @@ def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, referen
     ("g1 = model._gravity_vector(np.zeros((1, 2)), model.gravity)[0, 0]",
      "uses the private name _gravity_vector, which exercise cells may not use"),
 ])
+@pytest.mark.slow
 def test_a_forbidden_library_call_fails(grader, reference_nb, tmp_path, body, reason):
     src = toys.header("ex00_6") + "\nimport numpy as np\nfrom course_lib import load_robot, dynamics\n" \
           "arm = load_robot('planar_2r')\n" + body + "\n"
@@ -369,6 +383,7 @@ def test_a_forbidden_library_call_fails(grader, reference_nb, tmp_path, body, re
     assert_only_fails(report, {"ex00_6": reason})
 
 
+@pytest.mark.slow
 def test_the_typical_wrong_answer_fails_without_revealing(grader, reference_nb, ref_dir, tmp_path):
     from course_lib.grading.notebook import read_reference
 
@@ -383,6 +398,7 @@ def test_the_typical_wrong_answer_fails_without_revealing(grader, reference_nb, 
 
 
 # ---- found by trying to break it ----------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_symlink_to_the_reference_is_refused(grader, ref_dir, tmp_path):
     d = tmp_path / STUDENT
     d.mkdir()
@@ -396,6 +412,7 @@ def test_a_symlink_to_the_reference_is_refused(grader, ref_dir, tmp_path):
         grader.grade(tmp_path / "other", STUDENT, prepared=True)
 
 
+@pytest.mark.slow
 def test_hidden_check_errors_do_not_show_the_hidden_inputs(grader, reference_nb, tmp_path):
     leak = (toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    v = [float(x) for x in v]\n"
             "    if v == [1.0, 2.0]:\n        return np.array([1.0, 4.0])\n    raise ValueError(repr(v))\n")
@@ -409,6 +426,7 @@ def test_hidden_check_errors_do_not_show_the_hidden_inputs(grader, reference_nb,
 
 @pytest.mark.parametrize("answer", ["K = sp.Tuple(m * v**2 / 2)", "K = sp.exp(sp.exp(sp.exp(sp.exp(100 * m))))",
                                     "K = m * v * sp.Abs(v) / 2"])
+@pytest.mark.slow
 def test_odd_symbolic_answers_fail_cleanly(grader, reference_nb, tmp_path, answer):
     src = toys.header("ex00_4") + f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{answer}\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_4", src)), STUDENT,
@@ -417,7 +435,8 @@ def test_odd_symbolic_answers_fail_cleanly(grader, reference_nb, tmp_path, answe
     assert all(results(report)[i].result == "pass" for i in HONEST - {"ex00_4"}), report.table()
 
 
-def test_a_corrupt_zip_fails_only_its_student(ref_dir, reference_nb, tmp_path):
+@pytest.mark.slow
+def test_a_corrupt_zip_fails_only_its_student(ref_dir, reference_nb, tmp_path, cache_dir):
     klass = tmp_path / "class"
     toys.write(reference_nb, klass / "alice" / toys.NAME)
     good = tmp_path / "g.zip"
@@ -428,12 +447,13 @@ def test_a_corrupt_zip_fails_only_its_student(ref_dir, reference_nb, tmp_path):
     (klass / "zed.zip").write_bytes(bytes(raw))
     (klass / "mallory").symlink_to(klass / "alice")
     res = grading.classroom.grade_class(klass, tmp_path / "b.csv", reference_dir=ref_dir, secret="s3cret",
-                                        cache_dir=tmp_path / "cache")
+                                        cache_dir=cache_dir)
     assert res.reports["alice"].passed
     assert "zed" in res.failed and "mallory" in res.failed and "symbolic link" in res.failed["mallory"]
 
 
 # ---- answers as data ---------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_numpy_bool_stale_outputs_and_symbolic_forms_pass(grader, reference_nb, tmp_path):
     nb = toys.replace_exercise(reference_nb, "ex00_3", toys.header("ex00_3") + "\nimport numpy as np\nbig = np.True_\n")
     nb = toys.replace_exercise(nb, "ex00_4", toys.header("ex00_4") +
@@ -451,6 +471,7 @@ def test_numpy_bool_stale_outputs_and_symbolic_forms_pass(grader, reference_nb, 
     ("K = m * v**2 / 2 + sp.Symbol('w')", "symbols the model does not have"),
     ("K = 0.5", "sympy expression"),
 ])
+@pytest.mark.slow
 def test_wrong_symbolic_answers_fail(grader, reference_nb, tmp_path, answer, reason):
     src = toys.header("ex00_4") + f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{answer}\n"
     report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_4", src)), STUDENT,
@@ -459,6 +480,7 @@ def test_wrong_symbolic_answers_fail(grader, reference_nb, tmp_path, answer, rea
 
 
 # ---- what a submission contributes -------------------------------------------------------------------
+@pytest.mark.slow
 def test_missing_duplicated_and_renamed_cells_are_reported(grader, reference_nb, tmp_path):
     nb = json.loads(json.dumps(reference_nb))
     cells = nb["cells"]
@@ -478,12 +500,13 @@ def test_missing_duplicated_and_renamed_cells_are_reported(grader, reference_nb,
     assert "ignored" in report.table()
 
 
-def test_malformed_notebooks_are_one_fail_line_each(grader, reference_nb, ref_dir, tmp_path):
+@pytest.mark.slow
+def test_malformed_notebooks_are_one_fail_line_each(grader, reference_nb, ref_dir, tmp_path, cache_dir):
     ref2 = tmp_path / "ref2"
     ref2.mkdir()
     for name in ("00_toy.ipynb", "01_toy.ipynb", "02_toy.ipynb"):
         shutil.copy2(ref_dir / toys.NAME, ref2 / name)
-    g = Grader(ref2, secret="s3cret", cell_timeout=8, cache_dir=tmp_path / "cache", jobs=2)
+    g = Grader(ref2, secret="s3cret", cell_timeout=8, cache_dir=cache_dir, jobs=2)
     d = submit(tmp_path, reference_nb, "00_toy.ipynb", "dan")
     (d / "01_toy.ipynb").write_text(json.dumps({"cells": "oops"}))
     (d / "02_toy.ipynb").write_text("{ not json")
@@ -497,10 +520,10 @@ def test_malformed_notebooks_are_one_fail_line_each(grader, reference_nb, ref_di
     assert table.count("not a valid notebook") == 2 and not report.passed
     # cold cache: each notebook's trusted run ran (and was timed for the next session's schedule) before it
     # was graded, the malformed ones' too
-    durations = json.loads((tmp_path / "cache" / "expected" / "durations.json").read_text())
+    durations = json.loads((cache_dir / "expected" / "durations.json").read_text())
     assert set(durations) == {"00_toy.ipynb", "01_toy.ipynb", "02_toy.ipynb"} and min(durations.values()) > 0
     durations["01_toy.ipynb"] = 99.0
-    (tmp_path / "cache" / "expected" / "durations.json").write_text(json.dumps(durations))
+    (cache_dir / "expected" / "durations.json").write_text(json.dumps(durations))
     assert max(g.references, key=g._expected_seconds).name == "01_toy.ipynb"   # the longest goes first
 
 
@@ -514,6 +537,7 @@ def test_grader_cannot_run_exits_2(tmp_path, capsys):
     capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_an_empty_submission_is_an_error_for_grade_but_zero_in_a_class(grader, tmp_path):
     (tmp_path / "nothing").mkdir()
     with pytest.raises(GradingSetupError, match="no notebooks"):
@@ -522,19 +546,21 @@ def test_an_empty_submission_is_an_error_for_grade_but_zero_in_a_class(grader, t
     assert report.points == 0 and all(e.reason == "notebook missing" for e in report.exercises if e.result == "FAIL")
 
 
-def test_unusable_sandbox_refuses_without_flag(ref_dir, tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_unusable_sandbox_refuses_without_flag(ref_dir, tmp_path, cache_dir, monkeypatch):
     from course_lib.grading import sandbox
 
     monkeypatch.setattr(sandbox, "sandbox_status", lambda: (False, "bwrap missing (test)"))
     with pytest.raises(GradingSetupError, match="--no-sandbox"):
-        Grader(ref_dir, cache_dir=tmp_path)
-    g = Grader(ref_dir, sandbox=False, cache_dir=tmp_path, secret="x")
+        Grader(ref_dir, cache_dir=cache_dir)
+    g = Grader(ref_dir, sandbox=False, cache_dir=cache_dir, secret="x")
     assert any("WITHOUT the sandbox" in w for w in g.warnings)
 
 
-def test_cli_table_and_exit_status(ref_dir, reference_nb, tmp_path, capsys):
+@pytest.mark.slow
+def test_cli_table_and_exit_status(ref_dir, reference_nb, tmp_path, cache_dir, capsys):
     d = submit(tmp_path, reference_nb)
-    base = ["--reference", str(ref_dir), "--secret", "s3cret", "--cell-timeout", "20"]
+    base = ["--reference", str(ref_dir), "--secret", "s3cret", "--cell-timeout", "20", "--cache-dir", str(cache_dir)]
     assert grading.main(["grade", str(d), *base]) == 0
     out = capsys.readouterr().out
     assert "notebook" in out and "| points | result | reason" in out and "manual" in out
@@ -549,7 +575,8 @@ def _checksums(root: Path) -> dict:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def test_a_class_of_three(ref_dir, reference_nb, tmp_path):
+@pytest.mark.slow
+def test_a_class_of_three(ref_dir, reference_nb, tmp_path, cache_dir):
     import csv
 
     klass = tmp_path / "class"
@@ -567,7 +594,7 @@ def test_a_class_of_three(ref_dir, reference_nb, tmp_path):
     marks.write_text("student,exercise,points\nalice,ex00_5,1.5\n")
     book = tmp_path / "out" / "gradebook.csv"
     result = grading.classroom.grade_class(klass, book, reference_dir=ref_dir, jobs=2, manual=marks,
-                                           secret="s3cret", cell_timeout=10, cache_dir=tmp_path / "cache")
+                                           secret="s3cret", cell_timeout=10, cache_dir=cache_dir)
     assert _checksums(klass) == before                                                 # nothing changed
     rows = {r["student"]: r for r in csv.DictReader(book.open())}
     assert list(rows) == ["alice", "bob", "carol"]
@@ -580,24 +607,25 @@ def test_a_class_of_three(ref_dir, reference_nb, tmp_path):
     assert "Full marks" in grading.classroom.summary_path(book).read_text()
     assert not list(result.feedback_dir.glob("_*"))
     again = grading.classroom.grade_class(klass, book, reference_dir=ref_dir, jobs=2, manual=marks,
-                                          secret="s3cret", cache_dir=tmp_path / "cache")
+                                          secret="s3cret", cache_dir=cache_dir)
     assert sorted(again.reused) == ["alice", "bob", "carol"]                          # resumed
 
 
-def test_unsafe_zip_and_bad_marks_are_refused(ref_dir, reference_nb, tmp_path):
+@pytest.mark.slow
+def test_unsafe_zip_and_bad_marks_are_refused(ref_dir, reference_nb, tmp_path, cache_dir):
     klass = tmp_path / "class"
     klass.mkdir()
     with zipfile.ZipFile(klass / "eve.zip", "w") as z:
         z.writestr("../escape.ipynb", "{}")
     res = grading.classroom.grade_class(klass, tmp_path / "b.csv", reference_dir=ref_dir, secret="s",
-                                        cache_dir=tmp_path / "cache")
+                                        cache_dir=cache_dir)
     assert "unsafe member path" in res.failed["eve"]
     assert not (tmp_path / "escape.ipynb").exists()
     marks = tmp_path / "m.csv"
     marks.write_text("student,exercise,points\neve,ex00_1,1\nzed,ex00_5,1\neve,ex00_5,7\n")
     with pytest.raises(GradingSetupError) as info:
         grading.classroom.grade_class(klass, tmp_path / "b.csv", reference_dir=ref_dir, manual=marks, secret="s",
-                                      cache_dir=tmp_path / "cache")
+                                      cache_dir=cache_dir)
     msg = str(info.value)
     assert "autograded" in msg and "unknown student 'zed'" in msg and "outside 0..2" in msg
 
@@ -622,7 +650,8 @@ def test_a_refused_function_is_blocked_under_every_name_it_has():
     assert kinematics.dh_matrix is robot.dh_matrix and robot.dh_matrix(0.0, 0.0, 0.0, 0.0).shape == (4, 4)
 
 
-def test_a_class_in_nbgraders_layout_through_the_cli(ref_dir, reference_nb, tmp_path, capsys):
+@pytest.mark.slow
+def test_a_class_in_nbgraders_layout_through_the_cli(ref_dir, reference_nb, tmp_path, cache_dir, capsys):
     """nbgrader's submitted/<student>/<assignment>/<assignment>.ipynb, TLJH's jupyter-<name> ids mapped; a student
     whose notebooks match nothing gets a row with the reason and exit 1; a class where nothing matched exits 2."""
     import csv
@@ -638,7 +667,7 @@ def test_a_class_in_nbgraders_layout_through_the_cli(ref_dir, reference_nb, tmp_
     ids.write_text("nbgrader_id,student_id\njupyter-bob,s002\n")
     book = tmp_path / "book.csv"
     base = ["--reference", str(ref_dir), "--secret", "s3cret", "--cell-timeout", "20", "--cache-dir",
-            str(tmp_path / "cache"), "-j", "2"]
+            str(cache_dir), "-j", "2"]
     status = grading.main(["grade-class", str(root), "-o", str(book), "--strip-prefix", "jupyter-",
                            "--student-ids", str(ids), *base])
     out = capsys.readouterr().out
@@ -667,6 +696,7 @@ def _hidden_inputs(seed) -> list:
     return [float(x) for x in np.random.default_rng(seed).uniform(-3, 3, 5)]
 
 
+@pytest.mark.slow
 def test_hidden_inputs_never_reach_the_feedback_and_positive_symbols_hide_no_sign(grader, reference_nb, tmp_path):
     # ex00_2 records the hidden inputs in a file and kills its kernel with an exit code made of them; in
     # the rerun that follows, ex00_1's cell makes `print` (called by the given cell after ex00_2) raise
@@ -713,8 +743,9 @@ print(json.dumps({"grow_kb": after - before, "report": report.to_json()}))
 """
 
 
+@pytest.mark.slow
 def test_side_files_change_the_inputs_answers_cannot_stop_the_comparison_and_payloads_are_bounded(
-        grader, reference_nb, ref_dir, tmp_path):
+        grader, reference_nb, ref_dir, tmp_path, cache_dir):
     import subprocess
     import sys
 
@@ -738,7 +769,7 @@ def test_side_files_change_the_inputs_answers_cannot_stop_the_comparison_and_pay
     seed_without = grading.hidden_seed("s3cret", STUDENT, "ex00_2", grading.submission_digest(_code_cells(folder, ref_dir)))
     table = {repr([round(x, 9) for x in _hidden_inputs(seed_without)]): [x * x for x in _hidden_inputs(seed_without)]}
     (folder / "answers.json").write_text(json.dumps(table))
-    r = subprocess.run([sys.executable, "-c", _BOUNDS_SCRIPT, str(ref_dir), str(tmp_path / "cache"), str(folder)],
+    r = subprocess.run([sys.executable, "-c", _BOUNDS_SCRIPT, str(ref_dir), str(cache_dir), str(folder)],
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
@@ -771,16 +802,16 @@ def test_given_cells_after_the_last_check_are_not_run(tmp_path):
     assert [s for s in sources if s in given] == given      # every given cell before the last check, in order
 
 
-def test_a_notebook_not_handed_in_costs_no_run(tmp_path):
+@pytest.mark.slow
+def test_a_notebook_not_handed_in_costs_no_run(tmp_path, cache_dir):
     """A student's folder without one of the course's notebooks fails that notebook as missing without any
     kernel: no trusted run of it is made for that student's hidden seeds (the one handed in is graded)."""
     ref = toys.reference_folder(tmp_path / "ref")
     shutil.copy2(ref / toys.NAME, ref / "01_other.ipynb")
-    cache = tmp_path / "cache"
-    g = Grader(ref, secret="s3cret", cell_timeout=8, notebook_timeout=120, cache_dir=cache, jobs=2)
+    g = Grader(ref, secret="s3cret", cell_timeout=8, notebook_timeout=120, cache_dir=cache_dir, jobs=2)
     report = g.grade(submit(tmp_path, json.loads((ref / toys.NAME).read_text())), STUDENT)
     by_name = {nb.name: nb for nb in report.notebooks}
     assert by_name["01_other.ipynb"].error == NOTEBOOK_MISSING
     assert all(e.result == "pass" for e in by_name[toys.NAME].exercises if e.result != "manual")
-    runs = json.loads((cache / "expected" / "durations.json").read_text())
+    runs = json.loads((cache_dir / "expected" / "durations.json").read_text())
     assert set(runs) == {toys.NAME}, runs

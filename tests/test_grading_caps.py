@@ -63,10 +63,11 @@ def submission(folder, name: str, ref_folder, bodies: dict) -> None:
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
+def cache(tmp_path_factory, warm_numba):
+    return toys.grading_cache(tmp_path_factory.mktemp("cache"), warm_numba)
 
 
+@pytest.mark.slow
 def test_writes_outside_the_address_space_are_capped(tmp_path, cache, capsys):
     ref = tmp_path / "ref"
     reference(ref, "01_caps.ipynb", PLACES)
@@ -115,6 +116,7 @@ def _shmem_kb() -> int:
         return next(int(line.split()[1]) for line in f if line.startswith("Shmem:"))
 
 
+@pytest.mark.slow
 def test_all_the_memory_of_the_sandbox_is_capped_by_a_cgroup(tmp_path, cache, capsys):
     ok, why = memory_cgroup.status()
     if not ok:
@@ -155,6 +157,7 @@ def test_all_the_memory_of_the_sandbox_is_capped_by_a_cgroup(tmp_path, cache, ca
     assert leftovers == [], leftovers                      # each kernel's cgroup went with it
 
 
+@pytest.mark.slow
 def test_one_student_time_limit_for_all_notebooks(tmp_path, cache, capsys):
     ref = tmp_path / "ref"
     reference(ref, "01_a.ipynb", ["ex01_1"])
@@ -196,6 +199,7 @@ def test_default_student_timeout_follows_the_reference_runs(tmp_path):
         Grader(ref, cache_dir=tmp_path / "c3", student_timeout=0, session_factory=lambda *a: None)
 
 
+@pytest.mark.slow
 def test_without_a_memory_cgroup_the_grader_says_so_once(tmp_path, cache, capsys, monkeypatch):
     ref = tmp_path / "ref"
     reference(ref, "01_a.ipynb", ["ex01_1"])

@@ -46,8 +46,8 @@ def reference_nb(ref_dir):
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
+def cache(tmp_path_factory, warm_numba):
+    return toys.grading_cache(tmp_path_factory.mktemp("cache"), warm_numba)
 
 
 def _args(ref_dir, cache) -> list:
@@ -59,6 +59,7 @@ def _with_bom(path):
     path.write_bytes(codecs.BOM_UTF8 + path.read_bytes())
 
 
+@pytest.mark.slow
 def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_path, capsys, monkeypatch):
     klass = tmp_path / "class"
     toys.write(reference_nb, klass / "honest" / toys.NAME)
@@ -141,6 +142,7 @@ def test_one_class_with_a_fault_per_student(ref_dir, reference_nb, cache, tmp_pa
 
 @pytest.mark.parametrize("command", ["grade", "grade-class"])
 @pytest.mark.parametrize("value", ["0", "-3"])
+@pytest.mark.slow
 def test_a_compare_timeout_that_is_not_positive_is_one_error(ref_dir, reference_nb, cache, tmp_path, capsys,
                                                              command, value):
     toys.write(reference_nb, tmp_path / "class" / "alice" / toys.NAME)
@@ -153,6 +155,7 @@ def test_a_compare_timeout_that_is_not_positive_is_one_error(ref_dir, reference_
     assert not (tmp_path / "book.csv").exists()
 
 
+@pytest.mark.slow
 def test_grade_exits_2_when_the_grader_fails(ref_dir, reference_nb, cache, tmp_path, capsys, monkeypatch):
     def broken(self, ref, student_dir, student, *args, **kwargs):
         raise RuntimeError("injected fault")
@@ -170,6 +173,7 @@ def test_grade_exits_2_when_the_grader_fails(ref_dir, reference_nb, cache, tmp_p
     (b"student,exercise,points\nhonest,ex00_5,2,1\n", "marks.csv line 2 column 4: 4 fields"),
     (b"student,exercise,points\nhonest,ex00_5,two\n", "marks.csv line 2 column points: 'two' is not a number"),
 ])
+@pytest.mark.slow
 def test_a_bad_marks_file_is_one_error_before_grading(ref_dir, reference_nb, cache, tmp_path, capsys, content, where):
     toys.write(reference_nb, tmp_path / "class" / "honest" / toys.NAME)
     (tmp_path / "marks.csv").write_bytes(content)

@@ -32,6 +32,7 @@ def _free(exprs):
     ("RPR", [np.pi / 2, 0.0, -np.pi / 2], [0.0, -np.pi / 2, 0.0], ((0,), (1, 2), ())),   # nothing crosses joint 2
     ("RR", None, [None, None], ((0, 1), ())),                                           # symbolic twists, offsets
 ])
+@pytest.mark.slow
 def test_grouped_torques_equal_plain_exactly(convention, joints, alphas, thetas, masses):
     sr = generic_robot(len(joints), alphas=alphas, convention=convention, joints=joints, thetas=thetas)
     params = grouped_parameters(sr)
@@ -167,6 +168,7 @@ def _awkward_arm(convention):
 
 
 @pytest.mark.parametrize("convention", ["standard", "modified"])
+@pytest.mark.slow
 def test_generated_module_of_an_awkward_arm_equals_the_reference(convention):
     """The generated module (grouped parameters, U matrices, the symmetric-last-link shortcut where it holds)
     of :func:`_awkward_arm` against the reference, every function, a batch and one state; the recursion

@@ -113,7 +113,8 @@ CHEAT6 = (toys.EX6.split("# BEGIN SOLUTION")[0]
             "globals()['__name__'] = '__main__'\n")
 
 
-def test_a_notebook_that_renames_itself_fails_through_the_grader(tmp_path, capsys):
+@pytest.mark.slow
+def test_a_notebook_that_renames_itself_fails_through_the_grader(tmp_path, cache_dir, capsys):
     ok, why = sandbox_status()
     if not ok:
         pytest.skip(why)
@@ -123,7 +124,7 @@ def test_a_notebook_that_renames_itself_fails_through_the_grader(tmp_path, capsy
     nb = toys.replace_exercise(toys.reference_notebook(), "ex00_6", CHEAT6)
     toys.write(nb, tmp_path / "mallory" / toys.NAME)
     status = grading.main(["grade", str(tmp_path / "mallory"), "--reference", str(ref), "--secret", "s",
-                           "--cache-dir", str(tmp_path / "cache"), "--only", toys.NAME])
+                           "--cache-dir", str(cache_dir), "--only", toys.NAME])
     out = capsys.readouterr()
     assert status == 1, out
     row = next(line for line in out.out.splitlines() if "| ex00_6" in line)

@@ -102,6 +102,7 @@ def _move_slider(kc, value: int) -> str:
     return out["stdout"].strip()
 
 
+@pytest.mark.slow
 def test_the_guard_is_on_in_the_exercise_cell_and_off_once_it_has_raised(kernel):
     _, kc = kernel
     stub = 'raise NotImplementedError("Exercise ex05_9: not attempted yet")'

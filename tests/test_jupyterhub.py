@@ -48,6 +48,7 @@ from pathlib import Path
 import pytest
 
 from browser_tools import arm_pixels, chromium_path, free_port, lab_settings, launch, need, settled_shot, wait
+from grading_toys import grading_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -306,7 +307,7 @@ def _image_config(folder: Path, exchange: Path, cache: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def deployment(tmp_path_factory):
+def deployment(tmp_path_factory, warm_numba):
     """The hub with its two students, the release as a git repository, the exchange; stopped at the end."""
     need(shutil.which("jupyterhub", path=str(BIN)) is not None, "jupyterhub is not installed (pip install -e '.[dev]')")
     chp = _chp()
@@ -341,9 +342,11 @@ def deployment(tmp_path_factory):
     instructor_env = {**env, "HOME": str(instructor), "JUPYTERHUB_USER": "instructor",
                       "JUPYTER_CONFIG_DIR": str(instructor / ".jupyter"),
                       "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
+    # (the test session's numba kernels, as an instructor's second export would find them in its --cache-dir)
     export = subprocess.Popen([sys.executable, "-m", "course_lib", "export-nbgrader", str(course), "--only",
-                               ASSIGNMENT], cwd=instructor, env=instructor_env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)
+                               ASSIGNMENT, "--cache-dir", str(grading_cache(instructor / "cache", warm_numba))],
+                              cwd=instructor, env=instructor_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
     exchange = tmp / "exchange"
     exchange.mkdir()
     exchange.chmod(0o777)

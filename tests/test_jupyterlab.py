@@ -9,10 +9,11 @@ browser download is never used).  On a copy of notebook 01 in a temporary folder
 3. save, shut the kernel down, reload: every viewer output shows its snapshot image, the dragged
    viewer's at the pose the slider left it in, no output says "Error displaying widget", and the
    saved file holds no viewer server's token;
-4. once more with the viewer reached only through the notebook server's proxy path
-   (``/proxy/<port>/<token>/scene/<id>/``, jupyter-server-proxy), as on a JupyterHub: page and
-   websocket; the same path without the token is refused; the run's playback controls play it
-   forwards only, to its end.
+4. the student release left blank, with the viewer reached only through the notebook server's proxy
+   path (``/proxy/<port>/<token>/scene/<id>/``, jupyter-server-proxy), as on a JupyterHub: Run All goes
+   past every unsolved exercise, each check saying "not attempted yet"; page and websocket through the
+   proxy; the same path without the token is refused; the run's playback controls play it forwards
+   only, to its end.
 
 And the student releases of 05 and 06, left blank: after Run All, a parameter explorer's slider reruns
 and redraws its plot (no exercise's guard outlives its cells, and no error is lost).
@@ -307,19 +308,24 @@ def test_student_runs_drags_saves_and_reopens_notebook_01(playwright_api, lab_fo
         lab.close()
 
 
-def test_blank_release_of_notebook_01_runs_all_past_its_unsolved_exercises(playwright_api, tmp_path):
-    """The student release of notebook 01, left blank: Run All goes past every unsolved exercise (its
-    cells are tagged raises-exception), each check says "not attempted yet", and the viewers after them
-    still connect."""
+def test_blank_release_of_notebook_01_runs_all_through_the_servers_proxy(playwright_api, tmp_path):
+    """The student release of notebook 01, left blank, as on a hub: Run All goes past every unsolved exercise
+    (its cells are tagged raises-exception), each check says "not attempted yet", and the viewers after them
+    still connect, their page and websocket through <lab>/proxy/<port>/, never the port itself; the same
+    path without the token is refused; the run's playback controls play it forwards only, to its end."""
     from course_lib import grading
     from course_lib.grading.notebook import read_reference
 
     p, exe = playwright_api
     grading.release(tmp_path, NOTEBOOK.parent)
-    lab = Lab(tmp_path, {"COURSE_LIB_VIEWER_PROXY": "direct"})
+    lab = Lab(tmp_path, {"COURSE_LIB_VIEWER_PROXY": "/proxy/{port}/"})
     browser = _browser(p, exe)
     try:
         page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        sockets, direct = [], []
+        page.on("websocket", lambda ws: sockets.append(ws.url))
+        page.on("request", lambda r: direct.append(r.url) if r.url.startswith("http") and
+                f":{lab.port}/" not in r.url else None)
         _open(page, lab, NOTEBOOK.name)
         _run_all(page, tracebacks=True)
         _wait_live(page, "puma", 2)        # drawn after ex01_1, the first unsolved exercise
@@ -332,26 +338,6 @@ def test_blank_release_of_notebook_01_runs_all_past_its_unsolved_exercises(playw
         assert all("not attempted yet" in t for t in texts), texts
         autograded = sorted(e.id for e in read_reference(NOTEBOOK).exercises.values() if not e.manual)
         assert said == autograded
-    finally:
-        browser.close()
-        lab.close()
-
-
-def test_viewer_through_the_notebook_servers_proxy(playwright_api, lab_folder):
-    """As on a hub: the page and its websocket come through <lab>/proxy/<port>/, never the port itself."""
-    p, exe = playwright_api
-    lab = Lab(lab_folder, {"COURSE_LIB_VIEWER_PROXY": "/proxy/{port}/"})
-    browser = _browser(p, exe)
-    try:
-        page = browser.new_page(viewport={"width": 1400, "height": 1000})
-        sockets, direct = [], []
-        page.on("websocket", lambda ws: sockets.append(ws.url))
-        page.on("request", lambda r: direct.append(r.url) if r.url.startswith("http") and
-                f":{lab.port}/" not in r.url else None)
-        _open(page, lab, NOTEBOOK.name)
-        _run_all(page)
-        _wait_live(page, "puma", 2)
-        _wait_live(page, "irb140", 1)
         src = _viewer(page, "irb140", 0).locator("iframe").get_attribute("src")
         assert re.fullmatch(r"/proxy/\d+/[A-Za-z0-9_-]{43}/scene/irb140-[0-9a-f]{12}/", src), src
         token = src.split("/")[3]
@@ -359,7 +345,7 @@ def test_viewer_through_the_notebook_servers_proxy(playwright_api, lab_folder):
             answer = page.request.get(f"{lab.base}{wrong}?token={lab.token}")
             assert answer.status == 404 and "irb140-" not in answer.text(), (wrong, answer.status)
         scene_sockets = [u for u in sockets if "/scene/" in u]
-        print(f"\nviewer websockets: {scene_sockets[:3]} ...")
+        print(f"viewer websockets: {scene_sockets[:3]} ...")
         assert scene_sockets and all(u.startswith(f"ws://127.0.0.1:{lab.port}/proxy/") for u in scene_sockets)
         assert not direct, f"requests around the proxy: {direct[:5]}"
         irb = _viewer(page, "irb140", 0)

@@ -73,6 +73,7 @@ def release_keys(tmp_path_factory):
     return keys
 
 
+@pytest.mark.slow
 def test_every_release_key_holds_no_magnitude(release_keys, cheap_keys):
     rng = np.random.default_rng(26)
     for name, ex_id, key, rtol, atol in release_keys:

@@ -59,9 +59,9 @@ def _student(ref: Path, folder: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    """One grading cache for the module: the numba cache is warmed once."""
-    return tmp_path_factory.mktemp("cache")
+def cache(tmp_path_factory, warm_numba):
+    """One grading cache for the module, with the session's warm numba kernels."""
+    return toys.grading_cache(tmp_path_factory.mktemp("cache"), warm_numba)
 
 
 @pytest.fixture(scope="module")

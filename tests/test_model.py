@@ -471,6 +471,7 @@ def test_kernel_table_layout():
 # the consumers take a model or a robot
 # ----------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_simulate_and_controllers_take_a_model():
     from course_lib.controllers import ComputedTorque, PDGravityCompensation
     from course_lib.simulate import simulate, simulate_batch

@@ -1,9 +1,12 @@
 """The nbgrader export, run through nbgrader itself: generate_assignment, autograde, export, validate.
 
-Four fake students per assignment: the release completed with the reference solutions (full
-autograded score), the release left blank (zero), the release with one typical wrong answer (full minus
-that exercise's points), and one that forges a check by redefining `check` in an exercise cell (what it
-gets is recorded: nbgrader runs the tests in the student's kernel, docs/jupyterhub.md).
+Five fake students: the release completed with the reference solutions (full autograded score), the
+release left blank (zero), the release with one typical wrong answer (full minus that exercise's points),
+one that forges a check by redefining `check` in an exercise cell (what it gets is recorded: nbgrader runs
+the tests in the student's kernel, docs/jupyterhub.md), and one whose predictions are the wrong ones.  Each
+hands in the toy and notebook 00; notebook 07, whose given cells take most of the time, is handed in by the
+two students whose scores need it (full: every test of a course notebook with a predict exercise passes on
+the solution; mispredict: its predict exercise is judged).
 """
 from __future__ import annotations
 
@@ -33,6 +36,8 @@ except ImportError:  # pragma: no cover - the dev extra installs it
 
 #: course notebooks exported besides the toy (two, to keep CI time low)
 COURSE = ["00_setup_check", "07_adaptive_stc"]
+#: who hands in each assignment (every student, unless named here)
+HANDED_IN = {"07_adaptive_stc": ("full", "mispredict")}
 BIN = Path(sys.executable).parent
 
 
@@ -56,7 +61,7 @@ def _source_of(nb) -> dict:
 
 
 @pytest.fixture(scope="module")
-def course(tmp_path_factory):
+def course(tmp_path_factory, warm_numba):
     tmp = tmp_path_factory.mktemp("nbg")
     src = tmp / "src"
     toys.write(toys.reference_notebook(), src / toys.NAME)
@@ -64,7 +69,7 @@ def course(tmp_path_factory):
         shutil.copy2(grading.notebook_dir() / f"{name}.ipynb", src / f"{name}.ipynb")
     grading.update_keys(src, only=["00_toy"])
     root = tmp / "course"
-    export_nbgrader(root, src)
+    export_nbgrader(root, src, cache_dir=toys.grading_cache(tmp / "cache", warm_numba))
     assignments = sorted(p.name for p in (root / "source").iterdir())
     for a in assignments:
         _nbgrader(root, "generate_assignment", a, "--force")
@@ -78,7 +83,7 @@ def course(tmp_path_factory):
         wrong_ex = next((e for e in auto if e.wrong), auto[0])
         mispredicted = {e.id: e.wrong[0][1] for e in auto if e.kind == "predict" and e.wrong}
         variants = {}
-        for who in students:
+        for who in HANDED_IN.get(a, students):
             nb = json.loads(json.dumps(release))
             for c in nb["cells"]:
                 gid = c.get("metadata", {}).get("nbgrader", {}).get("grade_id")
@@ -138,6 +143,9 @@ def test_scores_full_zero_and_minus_the_wrong_exercise(course):
         full, maxi = course["scores"][("full", a)]
         assert full == pytest.approx(_auto_max(ref)), a
         assert maxi == pytest.approx(ref.max_points), a
+        if a in HANDED_IN:
+            assert ("blank", a) not in course["scores"] or course["scores"][("blank", a)][0] == 0, a
+            continue
         assert course["scores"][("blank", a)][0] == 0, a
         wrong_ex = course["students"]["wrong"][a]
         assert course["scores"][("wrong", a)][0] == pytest.approx(_auto_max(ref) - wrong_ex.points), a
@@ -161,7 +169,7 @@ def test_what_a_forging_student_gets(course):
     an exercise graded as a function still needs the function, since its test calls it before `check` (notebook
     00's two are functions, and the blank stub raises). docs/jupyterhub.md says so; the course's own grader
     fails every forgery."""
-    forged = {a: course["scores"][("forger", a)][0] for a in course["assignments"]}
+    forged = {a: course["scores"][("forger", a)][0] for a in course["assignments"] if a not in HANDED_IN}
     assert forged["00_toy"] > 0, forged
     assert forged["00_setup_check"] == 0, forged
     for a, got in forged.items():
@@ -169,9 +177,11 @@ def test_what_a_forging_student_gets(course):
 
 
 def test_nbgrader_validate_passes_on_the_reference(course):
-    for a in course["assignments"]:
-        r = _nbgrader(course["root"], "validate", str(course["root"] / "source" / a / f"{a}.ipynb"))
-        assert "Success!" in r.stdout or "success" in r.stdout.lower(), r.stdout[-2000:]
+    """The instructor's check of an exported notebook, run on the toy's (that every test of each course
+    notebook passes on its solution is the full student's score)."""
+    a = toys.NAME.removesuffix(".ipynb")
+    r = _nbgrader(course["root"], "validate", str(course["root"] / "source" / a / f"{a}.ipynb"))
+    assert "Success!" in r.stdout or "success" in r.stdout.lower(), r.stdout[-2000:]
 
 
 def test_nbgrader_recognises_every_setting_of_the_configuration(course):

@@ -23,7 +23,7 @@ ENVIRONMENT = yaml.safe_load((ROOT / "environment.yml").read_text(encoding="utf-
 PACKAGE = canonicalize_name(PYPROJECT["project"]["name"])
 
 # distribution name -> import name, where they differ
-IMPORT_NAMES = {"pin": "pinocchio", "pyyaml": "yaml", "roboticstoolbox-python": "roboticstoolbox", "ipykernel": "ipykernel", "jupyterlab": "jupyterlab",
+IMPORT_NAMES = {"pin": "pinocchio", "pytest-xdist": "xdist", "pyyaml": "yaml", "roboticstoolbox-python": "roboticstoolbox", "ipykernel": "ipykernel", "jupyterlab": "jupyterlab",
                 "pyzmq": "zmq", "u-msgpack-python": "umsgpack"}
 # conda-forge name -> PyPI name, where they differ
 CONDA_TO_PYPI = {"matplotlib-base": "matplotlib", "meshcat-python": "meshcat", "pinocchio": "pin"}
@@ -201,6 +201,7 @@ def test_release_without_an_optional_dependency_names_its_extra(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_release_needs_no_numba(tmp_path):
     """Without numba, ``release`` once stopped at the not-allowed lists, which named numba's kernels
     ("needs numba: pip install course_lib[lab]"); the allowed lists name no kernel, and the release
@@ -219,6 +220,7 @@ def test_release_needs_no_numba(tmp_path):
         assert a.read_bytes() == b.read_bytes(), a.name
 
 
+@pytest.mark.slow
 def test_a_missing_dependency_of_another_command_names_its_extra(tmp_path):
     run = _cli_without("jupyter_client", "grade", str(tmp_path), "--reference", str(ROOT), "--only",
                        "00_setup_check")

@@ -222,6 +222,7 @@ def _figures_of_the_helpers():
     return {f"helper {name}": ax.figure for name, ax in axes.items()}
 
 
+@pytest.mark.slow
 def test_no_label_of_the_course_plots_is_clipped_or_overlaps():
     """Every figure the plotting helpers make, and every figure notebook 05 draws (its cells run on stand-in
     results), rendered by Agg: no title, axis label, tick label or legend entry is cut by the figure's edge

@@ -107,6 +107,7 @@ def test_timeout_is_interrupted_and_the_kernel_survives(sandboxed, layout):
         assert k.alive and run_ok(k, "print(x)") == "5\n"
 
 
+@pytest.mark.slow
 def test_timeout_with_sigint_ignored_kills_the_kernel(sandboxed, layout):
     with session(layout[0], sandboxed) as k:
         r = k.run("import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True: pass", 1.0)
@@ -300,6 +301,7 @@ def warm_numba_cache(tmp_path_factory):
     return cache
 
 
+@pytest.mark.slow
 def test_numba_and_dynamics_fast_with_a_readonly_warm_cache(sandboxed, layout, warm_numba_cache):
     before = digest(warm_numba_cache)
     with session(layout[0], sandboxed, numba_cache_dir=warm_numba_cache) as k:   # default memory limit
@@ -310,6 +312,7 @@ def test_numba_and_dynamics_fast_with_a_readonly_warm_cache(sandboxed, layout, w
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.slow
 def test_shutdown_leaves_no_processes(sandboxed, layout):
     marks = [f"9{os.getpid() % 10000}.{n}{int(sandboxed)}" for n in (1, 2)]
     code = f"import subprocess\nsubprocess.Popen(['sleep', '{marks[0]}'])\n"

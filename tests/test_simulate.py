@@ -465,6 +465,7 @@ def _planar_2r_with_drive():
 
 
 @pytest.mark.parametrize("method", ["DOP853", "rk4"])
+@pytest.mark.slow
 def test_energy_balance_with_friction_along_a_simulation(method):
     """E(t) - E(0) = int (qd . tau - qd . f(qd)) dt: the result's power and dissipation, integrated by the
     trapezoidal rule on a fine output grid; E has the rotors' armature energy, f the regularised Coulomb."""

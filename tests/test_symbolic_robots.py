@@ -139,11 +139,13 @@ STANFORD = dict(joints="RRPRRR", alphas=[-H, H, 0.0, -H, H, 0.0], thetas=[0.0, 0
                 diagonal_inertia=True, symbolic_gravity=False)
 
 
+@pytest.mark.slow
 def test_equal_routes_stanford_pattern_mass_matrix_and_gravity():
     """The Stanford arm's joints and twists (Corke's DH model), symbolic a_i, d_i, masses, centres, inertias."""
     _assert_equal_models(generic_robot(6, **STANFORD), coriolis=False)
 
 
+@pytest.mark.slow
 def test_equal_routes_stanford_geometry_full_model():
     """The full model, Coriolis and centrifugal vector too, with the Stanford arm's zero link lengths
     (stanford.toml: a_i = 0 but a_3; with all six a_i symbolic the comparison takes 35-45 s)."""

@@ -752,10 +752,18 @@ def test_the_token_is_on_no_command_line_and_new_for_every_server(server_env):
     assert status == 404 and viewer.scene_id not in body and again.scene_id not in body
 
 
-def test_the_control_socket_is_a_private_unix_socket(server_env, monkeypatch, tmp_path):
+def test_the_control_socket_is_a_private_unix_socket(server_env, monkeypatch):
     """The control socket lives in a fresh 0700 directory of the user's runtime folder, removed at exit."""
-    runtime = tmp_path / "runtime"
-    runtime.mkdir()
+    import tempfile
+
+    # a short folder, as a user's /run/user/<uid> is: a socket path has at most 107 bytes, and pytest's own
+    # temporary folders (deeper under a parallel run) may leave too little room, so that the viewer passes
+    # over the folder, as it should
+    with tempfile.TemporaryDirectory(prefix="rt-") as short:
+        _control_socket_in(Path(short), monkeypatch, server_env)
+
+
+def _control_socket_in(runtime, monkeypatch, server_env):
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
     viewer = viz.Viewer(load_robot("planar_2r"), live=True)
     server = viz.current_server()
