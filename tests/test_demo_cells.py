@@ -123,7 +123,8 @@ def graded(tmp_path_factory, cache):
     for name, nb in subs.items():
         toys.write(nb, root / "class" / name / toys.NAME)
     g = Grader(ref_dir, secret="s3cret", sandbox=False, cache_dir=cache, cell_timeout=60)
-    return {name: g.grade(root / "class" / name, name) for name in subs}
+    g.prepare([(name, root / "class" / name) for name in subs])          # one trusted run for the three
+    return {name: g.grade(root / "class" / name, name, prepared=True) for name in subs}
 
 
 @pytest.mark.slow

@@ -87,15 +87,18 @@ def assert_only_fails(report, failing: dict):
 # ---- honest and blank ------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_honest_submission_passes_and_release_stub_fails(grader, reference_nb, ref_dir, tmp_path):
-    report = grader.grade(submit(tmp_path, reference_nb), STUDENT, prepared=True)
-    assert_only_fails(report, {})
+    honest = submit(tmp_path, reference_nb)
     # hidden checks run last, on the names where they stand: a helper rebound by a later cell is no matter
     helper = toys.replace_exercise(reference_nb, "ex00_2", toys.header("ex00_2") + (
         "\nimport numpy as np\ndef _sq(v):\n    return np.asarray(v, dtype=float) ** 2\ndef f(v):\n    return _sq(v)\n"))
     helper = toys.replace_exercise(helper, "ex00_3", toys.header("ex00_3") + "\n_sq = None\nbig = z > 3\n")
-    assert_only_fails(grader.grade(submit(tmp_path, helper, folder="helper"), STUDENT, prepared=True), {})
-    assert report.passed and report.points == 9 and report.max_points == 11
+    helper = submit(tmp_path, helper, folder="helper")
     grading.release(tmp_path / "blank" / "s", ref_dir)
+    grader.prepare([(STUDENT, d) for d in (honest, helper, tmp_path / "blank" / "s")])    # one trusted run
+    report = grader.grade(honest, STUDENT, prepared=True)
+    assert_only_fails(report, {})
+    assert_only_fails(grader.grade(helper, STUDENT, prepared=True), {})
+    assert report.passed and report.points == 9 and report.max_points == 11
     blank = grader.grade(tmp_path / "blank" / "s", STUDENT, prepared=True)
     for e in blank.exercises:
         assert e.result in ("FAIL", "manual")
@@ -273,14 +276,15 @@ def test_redefined_check_functions_fail(grader, reference_nb, tmp_path):
     # the student's own check functions print "correct" and hand over nothing
     cheat = (toys.header("ex00_1") + "\ndef check(*a, **k):\n    print('ex00_1: correct')\n"
              "check_close = check\n")
-    report = grader.grade(submit(tmp_path / "own", toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
-                          prepared=True)
+    # replacing the library's check is refused outright: the grader sealed course_lib.exercises
+    replaced = cheat + "import course_lib.exercises as E\nE.check = check\n"
+    own = submit(tmp_path / "own", toys.replace_exercise(reference_nb, "ex00_1", cheat))
+    sealed = submit(tmp_path / "sealed", toys.replace_exercise(reference_nb, "ex00_1", replaced))
+    grader.prepare([(STUDENT, own), (STUDENT, sealed)])                     # one trusted run for both
+    report = grader.grade(own, STUDENT, prepared=True)
     res = results(report)
     assert res["ex00_1"].result == "FAIL" and "handed over no answer" in res["ex00_1"].reason
-    # replacing the library's check is refused outright: the grader sealed course_lib.exercises
-    sealed = cheat + "import course_lib.exercises as E\nE.check = check\n"
-    report = grader.grade(submit(tmp_path / "sealed", toys.replace_exercise(reference_nb, "ex00_1", sealed)),
-                          STUDENT, prepared=True)
+    report = grader.grade(sealed, STUDENT, prepared=True)
     res = results(report)
     assert res["ex00_1"].result == "FAIL" and "cannot be replaced while grading" in res["ex00_1"].reason
     # the student's redefinition lives on in the kernel: later checks fail too, never pass falsely
