@@ -13,7 +13,7 @@ DEV_STAMP := $(VENV)/.dev-installed
 ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 # Tests run on TEST_JOBS processes (pytest-xdist; default one per core): tests/conftest.py keeps each test
-# file on one process, but the few whose tests are independent, and starts the files with slow tests first.
+# file on one process, but the few whose tests are independent, and starts the longest files first.
 # Each notebook's cells stay on one process (--dist loadfile), in order, in one kernel.
 TEST_JOBS ?= auto
 XDIST := -n $(TEST_JOBS) --dist loadgroup

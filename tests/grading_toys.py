@@ -142,4 +142,3 @@ def grading_cache(folder: Path, warm: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "numba").symlink_to(warm, target_is_directory=True)
     return folder
-

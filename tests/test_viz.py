@@ -760,22 +760,19 @@ def test_the_control_socket_is_a_private_unix_socket(server_env, monkeypatch):
     # temporary folders (deeper under a parallel run) may leave too little room, so that the viewer passes
     # over the folder, as it should
     with tempfile.TemporaryDirectory(prefix="rt-") as short:
-        _control_socket_in(Path(short), monkeypatch, server_env)
-
-
-def _control_socket_in(runtime, monkeypatch, server_env):
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
-    viewer = viz.Viewer(load_robot("planar_2r"), live=True)
-    server = viz.current_server()
-    folder = server.control_dir
-    assert folder.parent == runtime and server.zmq_url == f"ipc://{folder}/control"
-    info = folder.stat()
-    assert info.st_mode & 0o777 == 0o700 and info.st_uid == os.getuid(), oct(info.st_mode)
-    assert (folder / "control").is_socket()
-    assert server.zmq_url not in Path(f"/proc/{server.pid}/cmdline").read_text()
-    assert _server_scene(viewer.scene_id)       # the owner's kernel talks to it
-    viz.stop_server()
-    assert not folder.exists(), "the control socket's directory outlived its server"
+        runtime = Path(short)
+        monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
+        viewer = viz.Viewer(load_robot("planar_2r"), live=True)
+        server = viz.current_server()
+        folder = server.control_dir
+        assert folder.parent == runtime and server.zmq_url == f"ipc://{folder}/control"
+        info = folder.stat()
+        assert info.st_mode & 0o777 == 0o700 and info.st_uid == os.getuid(), oct(info.st_mode)
+        assert (folder / "control").is_socket()
+        assert server.zmq_url not in Path(f"/proc/{server.pid}/cmdline").read_text()
+        assert _server_scene(viewer.scene_id)       # the owner's kernel talks to it
+        viz.stop_server()
+        assert not folder.exists(), "the control socket's directory outlived its server"
 
 
 OTHER_USER = """
