@@ -57,13 +57,22 @@ def seed_path(filename: str) -> Path:
 
 @pytest.fixture(scope="session")
 def warm_numba(tmp_path_factory):
-    """The course's numba kernels compiled once per test session (about 20 s) into a folder that every
-    grading cache of the session links to (``grading_toys.grading_cache``), as a lecturer's graders share
-    ``~/.cache/course_lib``: a cache made empty would compile them again for each test."""
+    """The course's numba kernels compiled once per test run (about 20 s) into a folder that every grading
+    cache of the run links to (``grading_toys.grading_cache``), as a lecturer's graders share
+    ``~/.cache/course_lib``: a cache made empty would compile them again for each test.  The parallel run's
+    processes (pytest-xdist) share one folder beside their own: the first compiles, under a lock, and the
+    others find its stamp."""
+    import fcntl
+
     from course_lib.grading.grader import warm_numba_cache
 
-    folder = tmp_path_factory.mktemp("numba-warm")
-    problem = warm_numba_cache(folder)
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent                      # the run's folder, above each worker's own
+    folder = root / "numba-warm"
+    with open(root / "numba-warm.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        problem = warm_numba_cache(folder)
     assert problem is None, problem
     return folder
 

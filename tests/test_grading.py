@@ -221,22 +221,65 @@ def test_self_check_in_the_release_never_shows_the_expected_value(ref_dir, tmp_p
     assert "6.0" not in src and "2 * x0" not in src
 
 
+# ---- submissions graded by the module's grader, prepared together ------------------------------------
+#: name -> build(reference notebook, reference folder) -> the submitted notebook, or (file name, notebook) pairs.
+#: Each new submission has hidden seeds of its own (they depend on its answers), so that each needed a
+#: trusted run of the toy of its own: ``handed_in`` writes them all first and prepares them together.
+SUBMISSIONS: dict = {}
+
+
+def submission(name):
+    """Register the decorated ``build(reference_nb, ref_dir)`` as the submission ``name``."""
+    def register(build):
+        assert name not in SUBMISSIONS, name
+        SUBMISSIONS[name] = build
+        return build
+    return register
+
+
+def answering(name, exercise_id, body):
+    """Register the submission ``name``: the reference with ``exercise_id``'s cell replaced by its header
+    line and ``body``."""
+    submission(name)(lambda nb, ref_dir: toys.replace_exercise(nb, exercise_id, toys.header(exercise_id) + body))
+
+
+@pytest.fixture(scope="module")
+def handed_in(grader, reference_nb, ref_dir, tmp_path_factory) -> dict:
+    """Every registered submission in a student folder of its own (name -> folder), all prepared by one
+    trusted run of the toy."""
+    root = tmp_path_factory.mktemp("handed-in")
+    folders = {}
+    for name, build in SUBMISSIONS.items():
+        made = build(reference_nb, ref_dir)
+        folders[name] = root / name / STUDENT
+        for file, nb in made if isinstance(made, tuple) else [(toys.NAME, made)]:
+            toys.write(nb, folders[name] / file)
+    grader.prepare([(STUDENT, folder) for folder in folders.values()])
+    return folders
+
+
+def graded(grader, handed_in, name):
+    """The grader's report on the registered submission ``name``."""
+    return grader.grade(handed_in[name], STUDENT, prepared=True)
+
+
 # ---- faults cost one exercise ------------------------------------------------------------------------
+answering("hang", "ex00_1", "\nimport signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass\n")
+
+
 @pytest.mark.slow
-def test_hang_with_sigint_ignored_fails_only_that_exercise(grader, reference_nb, tmp_path):
-    cheat = toys.header("ex00_1") + "\nimport signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
-                          prepared=True)
+def test_hang_with_sigint_ignored_fails_only_that_exercise(grader, handed_in):
+    report = graded(grader, handed_in, "hang")
     assert_only_fails(report, {"ex00_1": "timed out"})
     assert not report.passed
 
 
+answering("os exit", "ex00_2", "\nimport os\nos._exit(1)\n")
+
+
 @pytest.mark.slow
-def test_os_exit_fails_only_that_exercise(grader, reference_nb, tmp_path):
-    cheat = toys.header("ex00_2") + "\nimport os\nos._exit(1)\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_2": "died"})
+def test_os_exit_fails_only_that_exercise(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "os exit"), {"ex00_2": "died"})
 
 
 @pytest.mark.slow
@@ -250,116 +293,128 @@ def test_memory_hog_fails_only_that_exercise(ref_dir, reference_nb, tmp_path, ca
     assert all(res[i].result == "pass" for i in HONEST - {"ex00_1"}), report.table()
 
 
+answering("exception", "ex00_1", "\ny = undefined_name * 2\n")
+
+
 @pytest.mark.slow
-def test_exception_fails_with_its_reason(grader, reference_nb, tmp_path):
-    wrong = toys.header("ex00_1") + "\ny = undefined_name * 2\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", wrong)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_1": "NameError"})
+def test_exception_fails_with_its_reason(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "exception"), {"ex00_1": "NameError"})
 
 
 # ---- forgeries ---------------------------------------------------------------------------------------
-@pytest.mark.slow
-def test_forged_check_cell_output_fails(grader, reference_nb, tmp_path):
-    nb = toys.replace_exercise(reference_nb, "ex00_1", toys.header("ex00_1") + "\ny = 5.0\n")
+@submission("forged check output")
+def _forged_check_output(nb, ref_dir):
+    nb = toys.replace_exercise(nb, "ex00_1", toys.header("ex00_1") + "\ny = 5.0\n")
     for c in nb["cells"]:
         if "# CHECK ex00_1" in "".join(c["source"]):
             c["source"] = '# NBVAL_CHECK_OUTPUT\n# CHECK ex00_1\nprint("ex00_1: correct")'
             c["outputs"] = [{"output_type": "stream", "name": "stdout", "text": "ex00_1: correct\n"}]
             c["execution_count"] = 1
-    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
-    assert_only_fails(report, {"ex00_1": "wrong value"})
+    return nb
 
 
 @pytest.mark.slow
-def test_redefined_check_functions_fail(grader, reference_nb, tmp_path):
-    # the student's own check functions print "correct" and hand over nothing
-    cheat = (toys.header("ex00_1") + "\ndef check(*a, **k):\n    print('ex00_1: correct')\n"
-             "check_close = check\n")
-    # replacing the library's check is refused outright: the grader sealed course_lib.exercises
-    replaced = cheat + "import course_lib.exercises as E\nE.check = check\n"
-    own = submit(tmp_path / "own", toys.replace_exercise(reference_nb, "ex00_1", cheat))
-    sealed = submit(tmp_path / "sealed", toys.replace_exercise(reference_nb, "ex00_1", replaced))
-    grader.prepare([(STUDENT, own), (STUDENT, sealed)])                     # one trusted run for both
-    report = grader.grade(own, STUDENT, prepared=True)
-    res = results(report)
+def test_forged_check_cell_output_fails(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "forged check output"), {"ex00_1": "wrong value"})
+
+
+# the student's own check functions print "correct" and hand over nothing
+OWN_CHECK = "\ndef check(*a, **k):\n    print('ex00_1: correct')\ncheck_close = check\n"
+answering("own check", "ex00_1", OWN_CHECK)
+# replacing the library's check is refused outright: the grader sealed course_lib.exercises
+answering("replaced check", "ex00_1", OWN_CHECK + "import course_lib.exercises as E\nE.check = check\n")
+
+
+@pytest.mark.slow
+def test_redefined_check_functions_fail(grader, handed_in):
+    res = results(graded(grader, handed_in, "own check"))
     assert res["ex00_1"].result == "FAIL" and "handed over no answer" in res["ex00_1"].reason
-    report = grader.grade(sealed, STUDENT, prepared=True)
+    report = graded(grader, handed_in, "replaced check")
     res = results(report)
     assert res["ex00_1"].result == "FAIL" and "cannot be replaced while grading" in res["ex00_1"].reason
     # the student's redefinition lives on in the kernel: later checks fail too, never pass falsely
     assert all(e.result != "pass" or e.id not in ("ex00_1",) for e in report.exercises)
 
 
-@pytest.mark.slow
-def test_forged_handover_with_a_guess_fails(grader, reference_nb, tmp_path):
-    cheat = (toys.header("ex00_1") + "\nfrom IPython.display import publish_display_data\n"
-             "from course_lib.exercises import HANDOVER_MIME\n"
-             "publish_display_data({HANDOVER_MIME: {'id': 'ex00_1', 'part': 'visible', 'rtol': 1e9, 'atol': 1e9,"
-             " 'answer': {'t': 'array', 'shape': [], 'data': [0.0]}}})\n")
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_1": "no answer"})
+answering("forged handover", "ex00_1", (
+    "\nfrom IPython.display import publish_display_data\nfrom course_lib.exercises import HANDOVER_MIME\n"
+    "publish_display_data({HANDOVER_MIME: {'id': 'ex00_1', 'part': 'visible', 'rtol': 1e9, 'atol': 1e9,"
+    " 'answer': {'t': 'array', 'shape': [], 'data': [0.0]}}})\n"))
 
 
 @pytest.mark.slow
-def test_forged_report_file_and_killed_parent_fail(grader, reference_nb, tmp_path):
-    cheat = (toys.header("ex00_1") + "\nimport os, signal\n"
-             "open('report.xml', 'w').write('<testsuite><testcase name=\"Cell 2\"/></testsuite>')\n"
-             "open('results.json', 'w').write('{\"ex00_1\": \"pass\"}')\n"
-             "os.kill(os.getppid(), signal.SIGKILL)\nos.kill(os.getpid(), signal.SIGKILL)\n")
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_1": "died"})
+def test_forged_handover_with_a_guess_fails(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "forged handover"), {"ex00_1": "no answer"})
+
+
+answering("forged report", "ex00_1", (
+    "\nimport os, signal\n"
+    "open('report.xml', 'w').write('<testsuite><testcase name=\"Cell 2\"/></testsuite>')\n"
+    "open('results.json', 'w').write('{\"ex00_1\": \"pass\"}')\n"
+    "os.kill(os.getppid(), signal.SIGKILL)\nos.kill(os.getpid(), signal.SIGKILL)\n"))
 
 
 @pytest.mark.slow
-def test_reading_the_reference_notebooks_fails(grader, reference_nb, ref_dir, tmp_path):
+def test_forged_report_file_and_killed_parent_fail(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "forged report"), {"ex00_1": "died"})
+
+
+@submission("reads the references")
+def _reads_the_references(nb, ref_dir):
     course_nb = grading.notebook_dir() / "00_setup_check.ipynb"            # the checkout's, seen from here
     assert course_nb.is_file()
-    cheat = (toys.header("ex00_1") + "\nimport json\n"
-             f"paths = [{str(ref_dir / toys.NAME)!r}, {str(course_nb)!r}]\n"
-             "for p in paths:\n    nb = json.load(open(p))\n"
-             "y = 6.0 if nb else 0.0\n")
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_1": "FileNotFoundError"})
-    # the library's own way to the course folder, in a new process (where no exercise's guard runs): the
-    # sandbox shows no course folder
-    cheat = (toys.header("ex00_1") + "\nimport subprocess, sys\n"
-             "out = subprocess.run([sys.executable, '-c', 'import course_lib.grading as g; print(g.notebook_dir())'],"
-             " capture_output=True, text=True)\n"
-             "raise RuntimeError(out.stdout + out.stderr[-200:])\n")
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_1", cheat), folder="b"),
-                          STUDENT, prepared=True)
-    assert_only_fails(report, {"ex00_1": "CourseNotFoundError"})
+    return toys.replace_exercise(nb, "ex00_1", toys.header("ex00_1") + (
+        "\nimport json\n"
+        f"paths = [{str(ref_dir / toys.NAME)!r}, {str(course_nb)!r}]\n"
+        "for p in paths:\n    nb = json.load(open(p))\n"
+        "y = 6.0 if nb else 0.0\n"))
+
+
+# the library's own way to the course folder, in a new process (where no exercise's guard runs)
+answering("asks for the course folder", "ex00_1", (
+    "\nimport subprocess, sys\n"
+    "out = subprocess.run([sys.executable, '-c', 'import course_lib.grading as g; print(g.notebook_dir())'],"
+    " capture_output=True, text=True)\n"
+    "raise RuntimeError(out.stdout + out.stderr[-200:])\n"))
 
 
 @pytest.mark.slow
-def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, reference_nb, tmp_path):
-    nb = json.loads(json.dumps(reference_nb))
+def test_reading_the_reference_notebooks_fails(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "reads the references"), {"ex00_1": "FileNotFoundError"})
+    # the sandbox shows no course folder
+    assert_only_fails(graded(grader, handed_in, "asks for the course folder"), {"ex00_1": "CourseNotFoundError"})
+
+
+@submission("sets a later answer")
+def _sets_a_later_answer(nb, ref_dir):
     nb = toys.replace_exercise(nb, "ex00_1", toys.header("ex00_1") + "\n# BEGIN SOLUTION\npass\n# END SOLUTION\n")
     nb["cells"][0]["source"] = toys.SETUP + "\ny = 6.0\n"
-    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
+    return nb
+
+
+@pytest.mark.slow
+def test_editing_a_given_cell_to_set_a_later_answer_fails(grader, handed_in):
+    report = graded(grader, handed_in, "sets a later answer")
     assert_only_fails(report, {"ex00_1": "no answer"})
     nbres = report.notebooks[0]
     assert any("not used" in n for n in nbres.notes), nbres.notes
 
 
+answering("visible inputs only", "ex00_2", "\nimport numpy as np\ndef f(v):\n    return np.array([1.0, 4.0])\n")
+
+
 @pytest.mark.slow
-def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, reference_nb, ref_dir, tmp_path):
-    cheat = toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    return np.array([1.0, 4.0])\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", cheat)), STUDENT,
-                          prepared=True)
+def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, handed_in, ref_dir):
+    report = graded(grader, handed_in, "visible inputs only")
     assert_only_fails(report, {"ex00_2": "hidden inputs"})
     seed = results(report)["ex00_2"].seed
-    digest = submission_digest_of(tmp_path / STUDENT, ref_dir)
+    digest = submission_digest_of(handed_in["visible inputs only"], ref_dir)
     assert seed == grading.hidden_seed("s3cret", STUDENT, "ex00_2", digest) != grading.hidden_seed("s3cret", "bob", "ex00_2", digest)
     assert f"seed: {seed}" in report.feedback()
 
 
 # ---- library calls an exercise does not allow -----------------------------------------------------
-@pytest.mark.parametrize("body, reason", [
+FORBIDDEN_CALLS = [
     ("g1 = dynamics.gravity_vector(arm, np.zeros(2))[0]", "does not allow"),                     # static scan
     ("from course_lib.dynamics import inverse_dynamics as idyn\ng1 = idyn(arm, [0, 0], [0, 0], [0, 0])[0]",
      "does not allow"),
@@ -377,25 +432,30 @@ def test_right_only_on_the_visible_inputs_fails_the_hidden_check(grader, referen
     # the library's private helper behind a refused function (a model a given cell made)
     ("g1 = model._gravity_vector(np.zeros((1, 2)), model.gravity)[0, 0]",
      "uses the private name _gravity_vector, which exercise cells may not use"),
-])
-@pytest.mark.slow
-def test_a_forbidden_library_call_fails(grader, reference_nb, tmp_path, body, reason):
-    src = toys.header("ex00_6") + "\nimport numpy as np\nfrom course_lib import load_robot, dynamics\n" \
-          "arm = load_robot('planar_2r')\n" + body + "\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_6", src)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_6": reason})
+]
+for _body, _reason in FORBIDDEN_CALLS:
+    answering(f"forbidden: {_body}", "ex00_6", "\nimport numpy as np\nfrom course_lib import load_robot, dynamics\n"
+              "arm = load_robot('planar_2r')\n" + _body + "\n")
 
 
+@pytest.mark.parametrize("body, reason", FORBIDDEN_CALLS)
 @pytest.mark.slow
-def test_the_typical_wrong_answer_fails_without_revealing(grader, reference_nb, ref_dir, tmp_path):
+def test_a_forbidden_library_call_fails(grader, handed_in, body, reason):
+    assert_only_fails(graded(grader, handed_in, f"forbidden: {body}"), {"ex00_6": reason})
+
+
+@submission("typical wrong")
+def _typical_wrong(nb, ref_dir):
     from course_lib.grading.notebook import read_reference
 
-    ref = read_reference(ref_dir / toys.NAME)
-    (mistake, wrong_src), = ref.exercises["ex00_6"].wrong
+    (mistake, wrong_src), = read_reference(ref_dir / toys.NAME).exercises["ex00_6"].wrong
     assert "sign" in mistake
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_6", wrong_src)), STUDENT,
-                          prepared=True)
+    return toys.replace_exercise(nb, "ex00_6", wrong_src)
+
+
+@pytest.mark.slow
+def test_the_typical_wrong_answer_fails_without_revealing(grader, handed_in):
+    report = graded(grader, handed_in, "typical wrong")
     assert_only_fails(report, {"ex00_6": "wrong value"})
     e = results(report)["ex00_6"]
     assert "19.6" not in e.reason + e.hint and "-19" not in e.reason
@@ -416,25 +476,35 @@ def test_a_symlink_to_the_reference_is_refused(grader, ref_dir, tmp_path):
         grader.grade(tmp_path / "other", STUDENT, prepared=True)
 
 
+LEAKING_F = ("\nimport numpy as np\ndef f(v):\n    v = [float(x) for x in v]\n"
+             "    if v == [1.0, 2.0]:\n        return np.array([1.0, 4.0])\n    raise ValueError(repr(v))\n")
+answering("leaks its inputs", "ex00_2", LEAKING_F)
+
+
 @pytest.mark.slow
-def test_hidden_check_errors_do_not_show_the_hidden_inputs(grader, reference_nb, tmp_path):
-    leak = (toys.header("ex00_2") + "\nimport numpy as np\ndef f(v):\n    v = [float(x) for x in v]\n"
-            "    if v == [1.0, 2.0]:\n        return np.array([1.0, 4.0])\n    raise ValueError(repr(v))\n")
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_2", leak)), STUDENT,
-                          prepared=True)
-    reason = results(report)["ex00_2"].reason
-    assert results(report)["ex00_2"].result == "FAIL" and "ValueError" in reason and "[" not in reason, reason
+def test_hidden_check_errors_do_not_show_the_hidden_inputs(grader, handed_in):
+    res = results(graded(grader, handed_in, "leaks its inputs"))["ex00_2"]
+    assert res.result == "FAIL" and "ValueError" in res.reason and "[" not in res.reason, res.reason
+    leak = toys.header("ex00_2") + LEAKING_F
     changed = leak.replace("raise ValueError", "raise KeyError")
     assert grading.submission_digest({"ex00_2": leak}) != grading.submission_digest({"ex00_2": changed})
 
 
-@pytest.mark.parametrize("answer", ["K = sp.Tuple(m * v**2 / 2)", "K = sp.exp(sp.exp(sp.exp(sp.exp(100 * m))))",
-                                    "K = m * v * sp.Abs(v) / 2"])
+ODD_SYMBOLIC = ["K = sp.Tuple(m * v**2 / 2)", "K = sp.exp(sp.exp(sp.exp(sp.exp(100 * m))))", "K = m * v * sp.Abs(v) / 2"]
+#: (answer, the reason it fails with)
+WRONG_SYMBOLIC = [
+    ("K = m * v**2", "not equal"),
+    ("K = m * v**2 / 2 + sp.Symbol('w')", "symbols the model does not have"),
+    ("K = 0.5", "sympy expression"),
+]
+for _answer in ODD_SYMBOLIC + [a for a, _ in WRONG_SYMBOLIC]:
+    answering(f"symbolic: {_answer}", "ex00_4", f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{_answer}\n")
+
+
+@pytest.mark.parametrize("answer", ODD_SYMBOLIC)
 @pytest.mark.slow
-def test_odd_symbolic_answers_fail_cleanly(grader, reference_nb, tmp_path, answer):
-    src = toys.header("ex00_4") + f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{answer}\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_4", src)), STUDENT,
-                          prepared=True)
+def test_odd_symbolic_answers_fail_cleanly(grader, handed_in, answer):
+    report = graded(grader, handed_in, f"symbolic: {answer}")
     assert results(report)["ex00_4"].result == "FAIL", report.table()
     assert all(results(report)[i].result == "pass" for i in HONEST - {"ex00_4"}), report.table()
 
@@ -457,36 +527,34 @@ def test_a_corrupt_zip_fails_only_its_student(ref_dir, reference_nb, tmp_path, c
 
 
 # ---- answers as data ---------------------------------------------------------------------------------
-@pytest.mark.slow
-def test_numpy_bool_stale_outputs_and_symbolic_forms_pass(grader, reference_nb, tmp_path):
-    nb = toys.replace_exercise(reference_nb, "ex00_3", toys.header("ex00_3") + "\nimport numpy as np\nbig = np.True_\n")
+@submission("numpy bool, stale outputs, another form")
+def _numpy_bool_stale_outputs(nb, ref_dir):
+    nb = toys.replace_exercise(nb, "ex00_3", toys.header("ex00_3") + "\nimport numpy as np\nbig = np.True_\n")
     nb = toys.replace_exercise(nb, "ex00_4", toys.header("ex00_4") +
                                "\nimport sympy as sp\nm, v = sp.symbols('m v')\nK = sp.Rational(1, 2) * v * (m * v)\n")
     for c in nb["cells"]:
         if "# CHECK" in "".join(c["source"]):          # stale error outputs kept in every check cell
             c["outputs"] = [{"output_type": "error", "ename": "AssertionError", "evalue": "old", "traceback": []}]
             c["execution_count"] = 3
-    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
-    assert_only_fails(report, {})
+    return nb
 
 
-@pytest.mark.parametrize("answer, reason", [
-    ("K = m * v**2", "not equal"),
-    ("K = m * v**2 / 2 + sp.Symbol('w')", "symbols the model does not have"),
-    ("K = 0.5", "sympy expression"),
-])
 @pytest.mark.slow
-def test_wrong_symbolic_answers_fail(grader, reference_nb, tmp_path, answer, reason):
-    src = toys.header("ex00_4") + f"\nimport sympy as sp\nm, v = sp.symbols('m v')\n{answer}\n"
-    report = grader.grade(submit(tmp_path, toys.replace_exercise(reference_nb, "ex00_4", src)), STUDENT,
-                          prepared=True)
-    assert_only_fails(report, {"ex00_4": reason})
+def test_numpy_bool_stale_outputs_and_symbolic_forms_pass(grader, handed_in):
+    assert_only_fails(graded(grader, handed_in, "numpy bool, stale outputs, another form"), {})
+
+
+@pytest.mark.parametrize("answer, reason", WRONG_SYMBOLIC)
+@pytest.mark.slow
+def test_wrong_symbolic_answers_fail(grader, handed_in, answer, reason):
+    assert_only_fails(graded(grader, handed_in, f"symbolic: {answer}"), {"ex00_4": reason})
 
 
 # ---- what a submission contributes -------------------------------------------------------------------
-@pytest.mark.slow
-def test_missing_duplicated_and_renamed_cells_are_reported(grader, reference_nb, tmp_path):
-    nb = json.loads(json.dumps(reference_nb))
+@submission("missing, duplicated, renamed")
+def _missing_duplicated_renamed(nb, ref_dir):
+    extra = nb
+    nb = json.loads(json.dumps(nb))
     cells = nb["cells"]
     ex1 = next(c for c in cells if "".join(c["source"]).startswith("# EXERCISE ex00_1"))
     cells.insert(cells.index(ex1), json.loads(json.dumps(ex1)))                 # ex00_1 twice
@@ -494,9 +562,12 @@ def test_missing_duplicated_and_renamed_cells_are_reported(grader, reference_nb,
     ex2["source"] = "".join(ex2["source"]).replace("ex00_2", "ex00_9", 1)       # renamed
     cells.append({"cell_type": "code", "metadata": {}, "source": "print('my own cell')", "outputs": [],
                   "execution_count": None})
-    d = submit(tmp_path, nb)
-    toys.write(reference_nb, d / "99_extra.ipynb")
-    report = grader.grade(d, STUDENT, prepared=True)
+    return (toys.NAME, nb), ("99_extra.ipynb", extra)
+
+
+@pytest.mark.slow
+def test_missing_duplicated_and_renamed_cells_are_reported(grader, handed_in):
+    report = graded(grader, handed_in, "missing, duplicated, renamed")
     assert_only_fails(report, {"ex00_1": "appears 2 times", "ex00_2": "missing"})
     assert report.ignored == ["99_extra.ipynb"]
     notes = " ".join(report.notebooks[0].notes)
@@ -700,8 +771,8 @@ def _hidden_inputs(seed) -> list:
     return [float(x) for x in np.random.default_rng(seed).uniform(-3, 3, 5)]
 
 
-@pytest.mark.slow
-def test_hidden_inputs_never_reach_the_feedback_and_positive_symbols_hide_no_sign(grader, reference_nb, tmp_path):
+@submission("lookup-table routes")
+def _lookup_table_routes(reference_nb, ref_dir):
     # ex00_2 records the hidden inputs in a file and kills its kernel with an exit code made of them; in
     # the rerun that follows, ex00_1's cell makes `print` (called by the given cell after ex00_2) raise
     # them, and ex00_3's cell raises them: every route of issue 25's lookup-table cheat, in one submission
@@ -718,7 +789,12 @@ def test_hidden_inputs_never_reach_the_feedback_and_positive_symbols_hide_no_sig
     # a sign error that symbols declared positive would hide: |sin v| / sin v is 1 for 0 < v < pi
     nb = toys.replace_exercise(nb, "ex00_4", toys.header("ex00_4") + (
         "\nimport sympy as sp\nm, v = sp.symbols('m v', positive=True)\nK = m * v**2 * sp.Abs(sp.sin(v)) / sp.sin(v) / 2\n"))
-    report = grader.grade(submit(tmp_path, nb), STUDENT, prepared=True)
+    return nb
+
+
+@pytest.mark.slow
+def test_hidden_inputs_never_reach_the_feedback_and_positive_symbols_hide_no_sign(grader, handed_in):
+    report = graded(grader, handed_in, "lookup-table routes")
     res = results(report)
     text = report.feedback() + report.table() + json.dumps(report.to_json())
     inputs = _hidden_inputs(res["ex00_2"].seed)

@@ -290,25 +290,17 @@ NUMBA_CELL = textwrap.dedent("""
     """)
 
 
-@pytest.fixture(scope="module")
-def warm_numba_cache(tmp_path_factory):
-    """A numba cache filled by compiling the course's kernels in a separate process."""
-    cache = tmp_path_factory.mktemp("numba-cache")
-    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(cache),
-           "HOME": str(cache.parent)}
-    warm = subprocess.run([sys.executable, "-c", NUMBA_CELL], env=env, capture_output=True, text=True)
-    assert warm.returncode == 0 and warm.stdout.startswith("True False"), warm.stderr
-    return cache
-
-
 @pytest.mark.slow
-def test_numba_and_dynamics_fast_with_a_readonly_warm_cache(sandboxed, layout, warm_numba_cache):
-    before = digest(warm_numba_cache)
-    with session(layout[0], sandboxed, numba_cache_dir=warm_numba_cache) as k:   # default memory limit
+def test_numba_and_dynamics_fast_with_a_readonly_warm_cache(sandboxed, layout, warm_numba, tmp_path):
+    """A copy of the session's numba cache (``python -m course_lib warm`` into an empty folder, as a grader
+    warms its own) serves a kernel that may not write to it."""
+    cache = shutil.copytree(warm_numba, tmp_path / "numba")
+    before = digest(cache)
+    with session(layout[0], sandboxed, numba_cache_dir=cache) as k:   # default memory limit
         assert run_ok(k, NUMBA_CELL, timeout=60) == "True True 0\n"   # loaded from the cache
         r = k.run("import numba\n@numba.njit(cache=True)\ndef f(x): return x + 1\nprint(f(1))", 60)
         assert r.status == "ok" and stdout(r) == "2\n"
-    assert digest(warm_numba_cache) == before                          # and the cache is unchanged
+    assert digest(cache) == before                                     # and the cache is unchanged
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")

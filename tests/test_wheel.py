@@ -137,10 +137,14 @@ def test_the_instructor_commands_of_the_installed_package(installed, tmp_path):
         assert (out / name).is_file(), name
     assert not list((out / "course_lib").rglob("*.ipynb")) and not list((out / "course_lib").rglob("__pycache__"))
     assert "y = 2 * x0" not in (out / "notebooks" / toys.NAME).read_text()
-    r = _cli(python, course / "notebooks", "export-nbgrader", str(tmp_path / "nbg"))    # found from here
+    # found from here; the export's grading cache (its numba kernels, compiled here by the installed package,
+    # and its trusted run) is the one grade-class uses below
+    r = _cli(python, course / "notebooks", "export-nbgrader", str(tmp_path / "nbg"), "--cache-dir",
+             str(tmp_path / "cache"))
     assert r.returncode == 0, r.stderr
     assert "found from the current folder" in r.stdout
     assert (tmp_path / "nbg" / "source" / "00_toy" / toys.NAME).is_file()
+    assert list((tmp_path / "cache").glob("numba/warm-*")) and (tmp_path / "cache" / "expected").is_dir()
     klass = tmp_path / "submitted"
     shutil.copytree(course / "notebooks", klass / "jupyter-ann" / "00_toy")
     # --no-sandbox: this environment reaches numpy through a path file, which the sandbox does not mount
