@@ -19,7 +19,7 @@ This script times, in one process and side by side:
 Usage: ``python benchmarks/control.py [--explicit-all] [--no-stc]``.
 
 ``python -m course_lib regenerate stc`` rewrites the seed table
-``course_lib/data/stc/seed_table.csv`` (every reading of ``course_lib.adaptive.TABLE_READINGS``,
+``course_lib/data/stc/seed_table.csv`` (every reading of ``course_lib.theses.son_stc.TABLE_READINGS``,
 Tests 1-3, seeds 0-19; a few minutes) that notebook 07 loads;
 ``tests/test_adaptive.py`` recomputes some of its rows.
 """
@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from course_lib import load_robot
-from course_lib.adaptive import run_son_test
+from course_lib.theses.son_stc import run_son_test
 from course_lib.controllers import PDGravityCompensation, settling_time
 from course_lib.simulate import simulate
 

@@ -2,7 +2,7 @@
 
 Son (1993, section 3.4) reports that his C closed form evaluates in under 1.8 ms on a
 SUN workstation.  This prints the time per call of the same formulas translated to
-Python (course_lib.son_closed_form) and, measured in the same process, of the
+Python (course_lib.theses.son_closed_form) and, measured in the same process, of the
 library's dynamics (the readable reference, the pure-numpy backend, and the compiled path when
 available), with the ratios.  Needs COURSE_SEEDS_DIR (the folder of Son's text).
 
@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from course_lib import dynamics, load_robot
-from course_lib import son_closed_form as scf
+from course_lib.theses import son_closed_form as scf
 
 
 def per_call(fn, n_min=20, t_min=0.5):

@@ -201,7 +201,7 @@ def explorers() -> None:
                             divergence_plot, viewer=viz.Viewer(irb, live=False))
     for x in 10.0 ** np.arange(-4, -0.49, 0.25):
         e05.controls["offset"].value = float(x)
-    from course_lib.adaptive import READINGS, run_son_test
+    from course_lib.theses.son_stc import READINGS, run_son_test
     from course_lib.controllers import PDGravityCompensation
 
     q0, q_ref = np.zeros(6), np.array([0.5, 0.3, -0.4, 0.6, 0.5, 0.4])

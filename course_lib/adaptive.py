@@ -14,7 +14,7 @@
   :func:`course_lib.simulate.simulate` (``dt = Ts``, explicit state).
 * Son's Test 1, 2, 3 on the six-joint PUMA 600 under a documented reading of the
   thesis's gaps (``run_son_test``, ``seed_table``) are a reproduction of the thesis:
-  they live in :mod:`course_lib.theses.son_stc` and are re-exported here for the notebooks.
+  they live in :mod:`course_lib.theses.son_stc`, which imports this module (never the other way round).
 
 The thesis leaves many choices open (guide ``son1993.md`` A1-A19,
 ``stc-feasibility.md``); every one is a parameter here, and the defaults are the
@@ -39,10 +39,7 @@ from .estimation import RecursiveLeastSquares, rls_update
 from .trajectories import as_trajectory
 
 __all__ = ["rls_update", "RecursiveLeastSquares", "simo_control_law", "decoupled_control_law",
-           "STCState", "SelfTuningController", "READY", "SON_Q", "SON_RHO",
-           # Son's experiments, kept importable here; they live in course_lib.theses.son_stc
-           "SonReading", "READINGS", "SonRun", "run_son_test", "run_son_baseline", "son_reference", "son_controller",
-           "seed_table", "write_seed_table", "read_seed_table", "summarize", "TABLE_READINGS", "SEED_TABLE_PATH"]
+           "STCState", "SelfTuningController", "READY", "SON_Q", "SON_RHO"]
 
 #: Son eq 5.18: Q = diag(10, 10, 10, 3.5, 3.5, 3.5).
 SON_Q = (10.0, 10.0, 10.0, 3.5, 3.5, 3.5)
@@ -364,18 +361,3 @@ class SelfTuningController:
     def __repr__(self):
         return (f"SelfTuningController(Ts={self.Ts}, forgetting={self.forgetting}, input_matrix="
                 f"{self.input_matrix!r}, precompensation={self.precompensation}, seed={self.seed!r})")
-
-
-# Son's experiments live in course_lib.theses.son_stc; their names stay importable from here for the
-# notebooks, loaded on first use (the theses import this module, not the other way round).
-_THESIS_NAMES = ("SonReading", "READINGS", "SonRun", "run_son_test", "run_son_baseline", "son_reference",
-                 "son_controller", "seed_table", "write_seed_table", "read_seed_table", "summarize", "TABLE_READINGS",
-                 "SEED_TABLE_PATH")
-
-
-def __getattr__(name):
-    if name in _THESIS_NAMES:
-        from .theses import son_stc
-
-        return getattr(son_stc, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

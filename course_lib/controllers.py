@@ -144,7 +144,7 @@ class PDGravityCompensation(_StaticController):
         (Hoifodt's (6.59)-(6.60): ``diag(50, 50, 50, 50, 50, 60)``, ``diag(20, 20, 20, 20, 20, 22)``).
     reference : array_like (n,) or Trajectory
         Set point [rad] (or a reference whose ``q`` and ``qd`` are used); the same argument as
-        :class:`ComputedTorque`'s (``q_ref=`` is accepted as its old name).
+        :class:`ComputedTorque`'s.
     gravity_compensation : bool
         Add ``g_model(q)`` (default); without it the arm settles with a steady-state error.
     dt : float, optional
@@ -158,15 +158,15 @@ class PDGravityCompensation(_StaticController):
     """
 
     def __init__(self, robot, Kp, Kd, reference=None, *, gravity_compensation=True, dt=None, stiff=None,
-                 impl=None, q_ref=None):
-        if (reference is None) == (q_ref is None):
-            raise ValueError("PDGravityCompensation needs the reference (set point or trajectory), given once")
+                 impl=None):
+        if reference is None:
+            raise ValueError("PDGravityCompensation needs the reference (set point or trajectory)")
         self.model = model_for(robot, impl)
         self.robot = self.model.robot
         n = self.model.n
         self.Kp = gain_matrix(Kp, n, "Kp")
         self.Kd = gain_matrix(Kd, n, "Kd")
-        self.reference = as_trajectory(q_ref if reference is None else reference, n, "reference")
+        self.reference = as_trajectory(reference, n, "reference")
         self._const = self.reference.q_ref if isinstance(self.reference, Constant) else None
         self.gravity_compensation = bool(gravity_compensation)
         self.dt = _sample_period(dt)

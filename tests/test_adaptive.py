@@ -6,10 +6,10 @@ import pytest
 
 from course_lib import dynamics as dyn
 from course_lib import load_robot
-from course_lib.adaptive import (READINGS, READY, RecursiveLeastSquares, SelfTuningController, SonReading,
-                                 run_son_baseline,
-                                 decoupled_control_law, read_seed_table, rls_update, run_son_test,
-                                 seed_table, simo_control_law, son_reference, summarize, write_seed_table)
+from course_lib.adaptive import (READY, RecursiveLeastSquares, SelfTuningController, decoupled_control_law,
+                                 rls_update, simo_control_law)
+from course_lib.theses.son_stc import (READINGS, SonReading, read_seed_table, run_son_baseline, run_son_test,
+                                       seed_table, son_reference, summarize, write_seed_table)
 
 
 def _arx_data(rng, N, theta_of_k, sigma=0.05):
@@ -210,7 +210,7 @@ def test_bad_input_is_named(puma):
     assert isinstance(READINGS["R*"], SonReading)
 
 
-from course_lib.adaptive import SEED_TABLE_PATH as TABLE  # noqa: E402
+from course_lib.theses.son_stc import SEED_TABLE_PATH as TABLE  # noqa: E402
 
 
 @pytest.mark.slow

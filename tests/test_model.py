@@ -494,7 +494,7 @@ def test_simulate_and_controllers_take_a_model():
     model = compile(robot, "numpy")
     pd = PDGravityCompensation(model, [40.0, 30.0], [15.0, 10.0], [0.3, -0.4])
     assert pd.robot is robot and pd.model is model
-    by_robot_pd = PDGravityCompensation(robot, [40.0, 30.0], [15.0, 10.0], q_ref=[0.3, -0.4], impl="numpy")
+    by_robot_pd = PDGravityCompensation(robot, [40.0, 30.0], [15.0, 10.0], [0.3, -0.4], impl="numpy")
     assert np.array_equal(pd.output(0.0, q0, qd0), by_robot_pd.output(0.0, q0, qd0))
     ct = ComputedTorque(gen, 25.0, 10.0, [0.3, -0.4])
     assert np.allclose(ct.output(0.0, q0, qd0), ComputedTorque(robot, 25.0, 10.0, [0.3, -0.4]).output(0.0, q0, qd0),

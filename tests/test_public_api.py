@@ -8,7 +8,7 @@ import pytest
 
 import course_lib
 
-MODULES = ["course_lib.robot", "course_lib.urdf", "course_lib.kinematics", "course_lib.dynamics", "course_lib.son_closed_form",
+MODULES = ["course_lib.robot", "course_lib.urdf", "course_lib.kinematics", "course_lib.dynamics",
            "course_lib.simulate", "course_lib.events", "course_lib.integrators", "course_lib.chaos", "course_lib.plotting",
            "course_lib.trajectories", "course_lib.controllers", "course_lib.adaptive", "course_lib.identification",
            "course_lib.grading", "course_lib.grading.sandbox", "course_lib.grading.grader", "course_lib.grading.notebook",

@@ -1,7 +1,7 @@
 """Son (1993) printed closed-form PUMA 600 dynamics against course_lib.dynamics.
 
 The printed C code is read at run time from Son's thesis text in the folder that
-the environment variable COURSE_SEEDS_DIR names (see course_lib.son_closed_form);
+the environment variable COURSE_SEEDS_DIR names (see course_lib.theses.son_closed_form);
 the tests that need it skip with a message when it is unset or the file is missing.
 """
 from __future__ import annotations

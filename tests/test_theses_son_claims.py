@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from course_lib.adaptive import READINGS, read_seed_table, run_son_test
+from course_lib.theses.son_stc import READINGS, read_seed_table, run_son_test
 from course_lib.theses import son_claims as sc
 
 

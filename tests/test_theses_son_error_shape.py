@@ -4,7 +4,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from course_lib.adaptive import READINGS, run_son_test
+from course_lib.theses.son_stc import READINGS, run_son_test
 from course_lib.theses import son_error_shape as ses
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from course_lib import dynamics, load_robot
-from course_lib.adaptive import read_seed_table
+from course_lib.theses.son_stc import read_seed_table
 from course_lib.theses import son_j4yy as sj
 
 

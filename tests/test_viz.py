@@ -542,9 +542,8 @@ def test_play_is_one_call(tmp_path, monkeypatch, server_env):
         r'"([A-Za-z0-9+/=]{40,})"', (tmp_path / "viewer_sim.html").read_text().split("var commands = [", 1)[1])}
     with pytest.raises(TypeError, match="new viewer"):
         viz.play(robot, _result(robot), viewer=viz.Viewer(robot, live=False), frames=False)
-    with pytest.warns(DeprecationWarning, match=r"write play\(robot, result\)"):
-        old = viz.play(_result(robot), robot, fps=10, name="sim_old")     # the old order still plays
-    assert type(old).__name__ == "IFrame" and (tmp_path / "viewer_sim_old.html").exists()
+    with pytest.raises(TypeError, match=r"play\(robot, result\) takes the arm first"):
+        viz.play(_result(robot), robot)
 
 
 # ------------------------------------------------------------------------------------------ server

@@ -51,8 +51,8 @@ _USE = textwrap.dedent("""
     assert fast.backend == default_backend()
     assert len(course_lib.robot_files()) >= 3
     assert load_robot("so101", tip="gripper_frame_link").n == 5          # the shipped URDF, by name
-    from course_lib.adaptive import read_seed_table
-    from course_lib.son_closed_form import errata_table
+    from course_lib.theses.son_stc import read_seed_table
+    from course_lib.theses.son_closed_form import errata_table
     assert read_seed_table() and errata_table()
     print(course_lib.__file__, default_backend(), resources.data_path("robots"))
 """)
@@ -160,7 +160,7 @@ def test_core_imports_and_runs_without_the_extras(tmp_path):
         import importlib
         for m in ("robot", "kinematics", "reference", "model", "dynamics", "lagrange", "newton_euler", "codegen",
                   "symbolic", "trajectories", "integrators", "simulate", "chaos", "controllers", "adaptive",
-                  "identification", "plotting", "exercises", "random_robot", "son_closed_form", "estimation",
+                  "identification", "plotting", "exercises", "random_robot", "estimation",
                   "resources", "theses.son_stc", "theses.son_closed_form", "plant", "sources", "batch"):
             importlib.import_module("course_lib." + m)
         from course_lib.simulate import simulate

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from course_lib.adaptive import READINGS, SEED_TABLE_PATH, seed_table, write_seed_table
+from course_lib.theses.son_stc import READINGS, SEED_TABLE_PATH, seed_table, write_seed_table
 
 __all__ = ["SLOW_SPEEDS", "SLOW_SEEDS", "SLOW_TABLE_PATH", "drift_std", "measurement_drift", "slow_reading",
            "slow_table", "main"]
@@ -70,7 +70,7 @@ def slow_reading(vmax: float):
 
 
 def slow_table(speeds=SLOW_SPEEDS, tests=(1, 2, 3), seeds=SLOW_SEEDS, *, robot=None):
-    """Rows of :func:`course_lib.adaptive.seed_table` for :func:`slow_reading` of every speed."""
+    """Rows of :func:`course_lib.theses.son_stc.seed_table` for :func:`slow_reading` of every speed."""
     rows = []
     for v in speeds:
         rows += seed_table(slow_reading(v), tests, seeds, robot=robot)

@@ -10,7 +10,7 @@ acceleration is largest where the velocity crosses zero. The data can support on
 :func:`error_at_extremes` compares the mean measured position error ``|Theta_m - Theta_d|`` (what his figures plot)
 over the samples near the velocity extremes (``|sin| >= threshold``) with that over the samples near the
 acceleration extremes (``|cos| >= threshold``). :func:`phase_profile` folds the error over the phase of the
-sinusoid for a figure. Both take a :class:`course_lib.adaptive.SonRun`. Angles in rad, times in s.
+sinusoid for a figure. Both take a :class:`course_lib.theses.son_stc.SonRun`. Angles in rad, times in s.
 """
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def error_at_extremes(run, *, joints=None, threshold: float = 0.9, skip: float =
     Parameters
     ----------
     run : SonRun
-        A run of :func:`course_lib.adaptive.run_son_test` (only samples before ``t_div`` count).
+        A run of :func:`course_lib.theses.son_stc.run_son_test` (only samples before ``t_div`` count).
     joints : sequence of int, optional
         0-based joints to average over (default all).
     threshold : float

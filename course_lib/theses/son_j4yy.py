@@ -7,7 +7,7 @@ The change moves ``D33`` by about 0.1 %. The independent feasibility study used 
 of bounded and good runs differ from the course's in one cell by five seeds in twenty (0.8 Hz, Test2).
 
 :func:`puma_with_table_j4yy` is the course's PUMA with the table value; :func:`j4yy_table` runs the STC tests
-with both values over many seeds (:func:`course_lib.adaptive.seed_table` rows, the variant named in the
+with both values over many seeds (:func:`course_lib.theses.son_stc.seed_table` rows, the variant named in the
 ``reading`` column as ``"<reading> | J4yy table"``); :func:`compare` counts and tests them; :func:`main` writes
 ``course_lib/data/stc/j4yy_table.csv``.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from course_lib.adaptive import READINGS, SEED_TABLE_PATH, read_seed_table, seed_table, write_seed_table
+from course_lib.theses.son_stc import READINGS, SEED_TABLE_PATH, read_seed_table, seed_table, write_seed_table
 from course_lib.robot import load_robot, parallel_axis
 
 __all__ = ["J4YY_HEADER_CM2", "J4YY_TABLE_CM2", "J4YY_READINGS", "J4YY_SEEDS", "J4YY_TABLE_PATH", "second_moments",
@@ -63,7 +63,7 @@ def variant_name(reading: str, table_j4yy: bool) -> str:
 
 
 def j4yy_table(readings=J4YY_READINGS, tests=(1, 2, 3), seeds=J4YY_SEEDS):
-    """Rows of :func:`course_lib.adaptive.seed_table` for each reading with both J4yy values."""
+    """Rows of :func:`course_lib.theses.son_stc.seed_table` for each reading with both J4yy values."""
     header, table = load_robot("puma600"), puma_with_table_j4yy()
     rows = []
     for name in readings:
@@ -79,7 +79,7 @@ def compare(rows, seeds=None):
     Parameters
     ----------
     rows : list of dict
-        Rows of :func:`j4yy_table` (or of :func:`course_lib.adaptive.read_seed_table` on the committed file).
+        Rows of :func:`j4yy_table` (or of :func:`course_lib.theses.son_stc.read_seed_table` on the committed file).
     seeds : iterable of int, optional
         Use only these seeds (e.g. ``range(20)``, the seeds of ``seed_table.csv``).
     """
@@ -118,7 +118,7 @@ def main(argv=None) -> Path:
 
 
 def read_table(path=None):
-    """Rows of the committed table (:func:`course_lib.adaptive.read_seed_table`)."""
+    """Rows of the committed table (:func:`course_lib.theses.son_stc.read_seed_table`)."""
     return read_seed_table(J4YY_TABLE_PATH if path is None else path)
 
 

@@ -568,20 +568,14 @@ def play(robot, result, viewer: Viewer | None = None, **options):
         ``fps``, ``max_frames``, ``repetitions`` for :meth:`Viewer.animate`;
         ``height``, ``path`` for :meth:`Viewer.display`; the rest for :class:`Viewer`.
 
-    The old order ``play(result, robot)`` still works and warns (``DeprecationWarning``).
-
     Examples
     --------
     ``viz.play(robot, simulate(robot, q0, qd0, 2.0))`` as the last line of a cell.
     """
-    if hasattr(robot, "t") and hasattr(robot, "q") and not hasattr(result, "t"):
-        import warnings
-
-        warnings.warn("play(result, robot) is the old order: write play(robot, result)", DeprecationWarning,
-                      stacklevel=2)
-        robot, result = result, robot
     from ..model import as_robot
 
+    if hasattr(robot, "t") and hasattr(robot, "q"):
+        raise TypeError(f"play(robot, result) takes the arm first; got a {type(robot).__name__} (a result) first")
     robot = as_robot(robot)
     anim_keys = {"fps", "max_frames", "repetitions"}
     disp_keys = {"height", "path"}
