@@ -62,6 +62,8 @@ def test_reference_passes_every_autograded_exercise(grader, folders):
 
 def test_blank_release_fails_every_exercise(grader, folders):
     """The blank release of course_variants.BLANK: every exercise fails with the stub's "not attempted yet"."""
+    if not _only(cv.BLANK):
+        pytest.skip("COURSE_TEST_NOTEBOOKS leaves out " + ", ".join(cv.BLANK))
     report = grader.grade(folders["blank"], "blank", prepared=True)
     handed_in = [nb.name for nb in report.notebooks if nb.error is None]
     assert sorted(handed_in) == sorted(_only(cv.BLANK)), report.table()
