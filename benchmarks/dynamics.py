@@ -23,7 +23,8 @@ descheduled, and wall time then measures the scheduler).  The table gives the mi
 rounds of each column (the round least disturbed, as the ``timeit`` documentation recommends) and, for
 comparison, the ratios of the medians, with the load average before and after.  The
 targets (the ratio course_lib / Pinocchio) are <= 2 for a single call and
-<= 0.3 per sample batched, and for the numpy backend 0.2 ms per single call of inverse
+<= 0.3 per sample batched, tightened by issue 23 to <= 1.5 for single inverse and forward dynamics and
+<= 0.15 for batched inverse dynamics, and for the numpy backend 0.2 ms per single call of inverse
 dynamics and of the mass matrix (issue 23; printed with its ratio to Pinocchio, which is the
 load-tolerant number); a row prints PASS or FAIL against its targets.
 See ``benchmarks/README.md``.
@@ -44,6 +45,10 @@ from course_lib.pinocchio_model import pin_mass_matrix, to_pinocchio
 from course_lib.random_robot import random_robot
 
 TARGET = {"single": 2.0, "batch": 0.3}
+#: Issue 23's tighter targets (the model's one door may add no Python per call): single inverse and forward
+#: dynamics within 1.5x of Pinocchio, batched inverse dynamics within 0.15x.
+ISSUE23_TARGET = {("inverse_dynamics", "single"): 1.5, ("forward_dynamics", "single"): 1.5,
+                  ("inverse_dynamics", "batch"): 0.15}
 #: The numpy backend's target [s per call] for one state's inverse dynamics and mass matrix (issue 23).
 NUMPY_TARGET = {("inverse_dynamics", "single"): 2e-4, ("mass_matrix", "single"): 2e-4}
 
@@ -185,13 +190,14 @@ def main(argv=None) -> int:
     failed = 0
     for name, func, mode, t_ours, t_pin, t_np, t_ref, median_ratio, median_np in rows:
         ratio = t_ours / t_pin
-        ok = ratio <= TARGET[mode]
+        target = ISSUE23_TARGET.get((func, mode), TARGET[mode])
+        ok = ratio <= target
         np_target = NUMPY_TARGET.get((func, mode))
         ok_np = np_target is None or t_np <= np_target
         failed += not (ok and ok_np)
         np_col = f"{np_target * 1e3:6.1f}ms" if np_target else "-"
         print(f"{name[:26]:<26} {func:<17} {mode:<6} {t_ours * 1e6:9.3f}us {t_pin * 1e6:8.3f}us {ratio:6.2f} "
-              f"{TARGET[mode]:5.1f}x  {t_np * 1e6:8.2f}us {t_np / t_pin:7.1f} {np_col:>9}  "
+              f"{target:5.2f}x  {t_np * 1e6:8.2f}us {t_np / t_pin:7.1f} {np_col:>9}  "
               f"{t_ref * 1e6:8.1f}us {t_ref / t_pin:8.1f} {median_ratio:6.2f} {median_np:6.1f}  "
               f"{'PASS' if ok and ok_np else 'FAIL'}")
     print("\ntimes are per call (single) or per sample (batch), minimum over the rounds, in CPU time of this "

@@ -46,7 +46,8 @@ from numba import njit
 from .robot import parallel_axis
 
 __all__ = ["rnea", "crba", "forward_dynamics", "kernel_params", "rnea_single", "crba_single",
-           "forward_dynamics_single", "cache_folder", "cache_counts", "seed_cache", "export_cache"]
+           "forward_dynamics_single", "seal_single_kernels", "cache_folder", "cache_counts", "seed_cache",
+           "export_cache"]
 
 # Column offsets of the packed parameter array, one row per link.
 _RPRE, _PPRE, _RPOST, _PPOST, _AXIS, _PJ, _MASS, _COM, _INER, _PRISM, _OWN = 0, 9, 12, 21, 24, 27, 30, 31, 34, 43, 44
@@ -731,9 +732,39 @@ def forward_dynamics_single(prm, q, qd, tau, g, rtol, out):
     ok = np.empty(1, dtype=np.bool_)
     _prepare_one(prm, q, T)
     _crba_one(prm, T, np.empty((n, 13, 1)), np.empty((6, 1)), Mb)
-    _fd_block(prm, 1, T, Mb, qd.reshape((1, n)), tau.reshape((1, n)), g, rtol, np.zeros(n), np.empty((n, 3)),
-              np.empty((n, 3)), np.empty(n), X, ok, np.empty(1))
+    qd_row = np.ascontiguousarray(qd).reshape((1, n))          # a view of C-contiguous vectors; any others copied
+    tau_row = np.ascontiguousarray(tau).reshape((1, n))
+    _fd_block(prm, 1, T, Mb, qd_row, tau_row, g, rtol, np.zeros(n), np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
+              X, ok, np.empty(1))
     return ok[0]
+
+
+_SEALED = []
+
+
+def seal_single_kernels(prm, g) -> None:
+    """Make the one-state kernels ready for any float64 vectors, then let them compile nothing more.
+
+    Each kernel is loaded (from the on-disk cache, or compiled) for two signatures: writable C-contiguous
+    vectors (what a simulation passes, matched exactly) and read-only vectors of any layout, which every
+    other float64 vector converts to (a strided view, a read-only array).  Then compiling is switched off,
+    so that a call never compiles in the middle of a run (seconds, into a cache that may be read-only);
+    an argument of any other type raises TypeError, which the model takes as "not one state" and goes the
+    general way.  The model's fast path then needs no per-call test of layout or writability (the
+    numba dispatcher's own type match is that test).  Once per process; ``prm``, ``g``: a model's.
+    """
+    if _SEALED:
+        return
+    n = prm.shape[0]
+    any_layout = np.zeros(2 * n)[::2]           # readonly array(float64, 1d, A)
+    any_layout.setflags(write=False)
+    for v in (np.zeros(n), any_layout):
+        rnea_single(prm, v, v, v, g, np.empty(n))
+        crba_single(prm, v, np.empty((n, n)))
+        forward_dynamics_single(prm, v, v, v, g, 1e-12, np.empty(n))
+    for kernel in (rnea_single, crba_single, forward_dynamics_single):
+        kernel.disable_compile()
+    _SEALED.append(True)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -101,6 +101,7 @@ class SingularMassMatrixError(np.linalg.LinAlgError):
 
 
 _F64 = np.dtype(np.float64)
+_ND = np.ndarray
 _ROW = operator.itemgetter(None)  # a -> a[None]: one state as a batch of one, a view
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
@@ -435,43 +436,58 @@ class NumbaModel(Model):
         self._g0 = np.array(self.packed.gravity0(self.gravity))   # DH frame 0; writable, C-contiguous
         self._shape = (self.n,)
         self._rest = np.zeros(self.n)             # qd = qdd = 0 of gravity_vector (the kernels only read it)
+        _fast.seal_single_kernels(self.params, self._g0)
 
-    # One state, the robot's gravity, C-contiguous float64 arrays: straight to the one-state kernels
-    # (what a simulation or a controller calls thousands of times); anything else takes the general path.
-
-    def _plain(self, a):
-        return type(a) is np.ndarray and a.dtype is _F64 and a.shape == self._shape and a.flags.carray
+    # One state, the robot's gravity, float64 vectors of n entries: straight to the one-state kernels (what a
+    # simulation or a controller calls thousands of times).  Their layout and writability need no test here:
+    # the sealed kernels take any float64 vector (dynamics_fast.seal_single_kernels), and raise TypeError,
+    # never compile, for anything else.  Any other argument takes the general path.
 
     def inverse_dynamics(self, q, qd, qdd, gravity=None):
-        if gravity is None and self._plain(q) and self._plain(qd) and self._plain(qdd):
+        if (gravity is None and type(q) is type(qd) is type(qdd) is _ND and q.dtype is qd.dtype is qdd.dtype is _F64
+                and q.shape == qd.shape == qdd.shape == self._shape):
             out = np.empty(self.n)
-            _fast.rnea_single(self.params, q, qd, qdd, self._g0, out)
+            try:
+                _fast.rnea_single(self.params, q, qd, qdd, self._g0, out)
+            except TypeError:
+                return super().inverse_dynamics(q, qd, qdd, gravity)
             if self._drive:
                 out += self._drive_torque(qd, qdd)
             return out
         return super().inverse_dynamics(q, qd, qdd, gravity)
 
     def mass_matrix(self, q):
-        if self._plain(q):
+        if type(q) is _ND and q.dtype is _F64 and q.shape == self._shape:
             out = np.empty((self.n, self.n))
-            _fast.crba_single(self.params, q, out)
+            try:
+                _fast.crba_single(self.params, q, out)
+            except TypeError:
+                return super().mass_matrix(q)
             if self._add_armature:
                 out.flat[::self.n + 1] += self.armature
             return out
         return super().mass_matrix(q)
 
     def gravity_vector(self, q, gravity=None):
-        if gravity is None and self._plain(q):
+        if gravity is None and type(q) is _ND and q.dtype is _F64 and q.shape == self._shape:
             out = np.empty(self.n)
-            _fast.rnea_single(self.params, q, self._rest, self._rest, self._g0, out)
+            try:
+                _fast.rnea_single(self.params, q, self._rest, self._rest, self._g0, out)
+            except TypeError:
+                return super().gravity_vector(q, gravity)
             return out
         return super().gravity_vector(q, gravity)
 
     def forward_dynamics(self, q, qd, tau, gravity=None):
-        if gravity is None and not self._add_armature and self._plain(q) and self._plain(qd) and self._plain(tau):
+        if (gravity is None and not self._add_armature and type(q) is type(qd) is type(tau) is _ND
+                and q.dtype is qd.dtype is tau.dtype is _F64 and q.shape == qd.shape == tau.shape == self._shape):
             t = tau - self._friction_torque(qd) if self._friction else tau
             out = np.empty(self.n)
-            if _fast.forward_dynamics_single(self.params, q, qd, t, self._g0, SINGULAR_PIVOT_RTOL, out):
+            try:
+                done = _fast.forward_dynamics_single(self.params, q, qd, t, self._g0, SINGULAR_PIVOT_RTOL, out)
+            except TypeError:
+                done = False
+            if done:
                 return out
         return super().forward_dynamics(q, qd, tau, gravity)     # also words the error of a singular M
 

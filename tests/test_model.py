@@ -186,6 +186,36 @@ def test_non_contiguous_and_non_float_inputs(pair):
                ref.inverse_dynamics(qi.astype(float), qd[0], qdd[0])) < RTOL
 
 
+def test_one_state_kernels_take_any_float64_vector_and_compile_nothing_else():
+    """The numba model's one-state path: strided and read-only float64 vectors run the sealed kernels (their
+    any-layout signature) and agree with C-contiguous ones; integers, float32 and lists take the general path;
+    no call compiles a new signature (dynamics_fast.seal_single_kernels)."""
+    model = compile(load_robot("puma600"), "numba")
+    ref = compile(model.robot, "reference")
+    kernels = (F.rnea_single, F.crba_single, F.forward_dynamics_single)
+    assert [len(k.signatures) for k in kernels] == [2, 2, 2]
+    q, qd, qdd, _ = states(model.n, seed=23, N=3)
+    wide = np.zeros((3, 2 * model.n))
+    wide[:, ::2] = (q[0], qd[0], qdd[0])
+    strided = wide[:, ::2]
+    frozen = [v.copy() for v in (q[0], qd[0], qdd[0])]
+    for v in frozen:
+        v.setflags(write=False)
+    odd = {"strided": tuple(strided), "read-only": tuple(frozen),
+           "integers": tuple(np.arange(3 * model.n).reshape(3, -1) % 3 - 1),
+           "float32": tuple(strided.astype(np.float32)), "lists": tuple(map(list, strided))}
+    for what, (a, b, c) in odd.items():
+        fa, fb, fc = (np.asarray(x, dtype=float) for x in (a, b, c))
+        for got, expect in ((model.inverse_dynamics(a, b, c), ref.inverse_dynamics(fa, fb, fc)),
+                            (model.mass_matrix(a), ref.mass_matrix(fa)), (model.gravity_vector(a), ref.gravity_vector(fa)),
+                            (model.forward_dynamics(a, b, c), ref.forward_dynamics(fa, fb, fc))):
+            assert rel(got, expect) < RTOL, what
+    assert [len(k.signatures) for k in kernels] == [2, 2, 2]
+    with pytest.raises(TypeError, match="No matching definition"):    # sealed: a new type is refused, not compiled
+        F.rnea_single(model.params, np.zeros(model.n, dtype=np.float32), np.zeros(model.n), np.zeros(model.n),
+                      np.zeros(3), np.empty(model.n))
+
+
 def test_shape_errors(pair):
     model, _ = pair
     n = model.n
