@@ -690,7 +690,8 @@ def prewarm() -> None:
 
 @_jit
 def rnea_single(prm, q, qd, qdd, g, out):
-    """Joint torques of one state (n,) into ``out`` (n,); arguments C-contiguous float64 (the model checks)."""
+    """Joint torques of one state (n,) into ``out`` (n,); vectors float64 of n entries (the model checks the
+    lengths; :func:`seal_single_kernels` the types)."""
     n = prm.shape[0]
     T = np.empty((n, _TROWS, 1))
     _prepare_one(prm, q, T)
@@ -755,13 +756,19 @@ def seal_single_kernels(prm, g) -> None:
     """
     if _SEALED:
         return
+    from numba import typeof, types
+
     n = prm.shape[0]
-    any_layout = np.zeros(2 * n)[::2]           # readonly array(float64, 1d, A)
-    any_layout.setflags(write=False)
-    for v in (np.zeros(n), any_layout):
-        rnea_single(prm, v, v, v, g, np.empty(n))
-        crba_single(prm, v, np.empty((n, n)))
-        forward_dynamics_single(prm, v, v, v, g, 1e-12, np.empty(n))
+    v, m = np.zeros(n), np.empty((n, n))
+    rnea_single(prm, v, v, v, g, v.copy())                   # writable C-contiguous: what the calls pass
+    crba_single(prm, v, m)
+    forward_dynamics_single(prm, v, v, v, g, 1e-12, v.copy())
+    # read-only, any layout, named as a type: an array of one entry would count as C-contiguous
+    a = types.Array(types.float64, 1, "A", readonly=True)
+    P, G, V, M = typeof(prm), typeof(g), typeof(v), typeof(m)
+    rnea_single.compile((P, a, a, a, G, V))
+    crba_single.compile((P, a, M))
+    forward_dynamics_single.compile((P, a, a, a, G, types.float64, V))
     for kernel in (rnea_single, crba_single, forward_dynamics_single):
         kernel.disable_compile()
     _SEALED.append(True)

@@ -249,9 +249,9 @@ def handed_in(grader, reference_nb, ref_dir, tmp_path_factory) -> dict:
     trusted run of the toy."""
     root = tmp_path_factory.mktemp("handed-in")
     folders = {}
-    for name, build in SUBMISSIONS.items():
+    for i, (name, build) in enumerate(SUBMISSIONS.items()):
         made = build(reference_nb, ref_dir)
-        folders[name] = root / name / STUDENT
+        folders[name] = root / f"{i:02d}" / STUDENT            # the names hold code: not folder names
         for file, nb in made if isinstance(made, tuple) else [(toys.NAME, made)]:
             toys.write(nb, folders[name] / file)
     grader.prepare([(STUDENT, folder) for folder in folders.values()])

@@ -59,8 +59,9 @@ def private_reads(path) -> list:
     tree = ast.parse(path.read_text(encoding="utf-8"))
     modules = {}                                # local name -> the course_lib module it is
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level:
-            base = ".".join(package[:len(package) - (node.level - 1)] + ([node.module] if node.module else []))
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] == "course_lib"):
+            base = ".".join(package[:len(package) - (node.level - 1)] + ([node.module] if node.module else [])
+                            ) if node.level else node.module
             modules.update({a.asname or a.name: f"{base}.{a.name}" for a in node.names if _is_module(f"{base}.{a.name}")})
         elif isinstance(node, ast.Import):
             modules.update({a.asname: a.name for a in node.names if a.name.startswith("course_lib.") and a.asname})
@@ -80,9 +81,10 @@ def test_the_private_read_rule_sees_a_breach(tmp_path, monkeypatch):
     pkg.mkdir()
     for name in ("__init__.py", "dynamics.py"):
         (pkg / name).write_text("")
-    (pkg / "breach.py").write_text("from . import dynamics\n\nx = dynamics._rnea\ny = dynamics.__doc__\n")
+    (pkg / "breach.py").write_text("from . import dynamics\nfrom course_lib import dynamics as _dyn\n\n"
+                                   "x = dynamics._rnea\ny = dynamics.__doc__\nz = _dyn._rnea\n")
     monkeypatch.setitem(globals(), "PKG", pkg)
-    assert private_reads(pkg / "breach.py") == ["breach.py:3: dynamics._rnea"]
+    assert private_reads(pkg / "breach.py") == ["breach.py:4: dynamics._rnea", "breach.py:6: _dyn._rnea"]
 
 
 def test_generated_modules_import_no_course_lib():

@@ -186,10 +186,11 @@ def test_non_contiguous_and_non_float_inputs(pair):
                ref.inverse_dynamics(qi.astype(float), qd[0], qdd[0])) < RTOL
 
 
-def test_one_state_kernels_take_any_float64_vector_and_compile_nothing_else():
+def test_one_state_kernels_take_any_float64_vector_and_compile_nothing_else(monkeypatch):
     """The numba model's one-state path: strided and read-only float64 vectors run the sealed kernels (their
-    any-layout signature) and agree with C-contiguous ones; integers, float32 and lists take the general path;
-    no call compiles a new signature (dynamics_fast.seal_single_kernels)."""
+    any-layout signature: the general path is switched off here to show it) and agree with the reference;
+    integers, float32 and lists take the general path; no call compiles a new signature
+    (dynamics_fast.seal_single_kernels)."""
     model = compile(load_robot("puma600"), "numba")
     ref = compile(model.robot, "reference")
     kernels = (F.rnea_single, F.crba_single, F.forward_dynamics_single)
@@ -201,19 +202,51 @@ def test_one_state_kernels_take_any_float64_vector_and_compile_nothing_else():
     frozen = [v.copy() for v in (q[0], qd[0], qdd[0])]
     for v in frozen:
         v.setflags(write=False)
-    odd = {"strided": tuple(strided), "read-only": tuple(frozen),
-           "integers": tuple(np.arange(3 * model.n).reshape(3, -1) % 3 - 1),
+
+    def of(m, a, b, c):
+        return [m.inverse_dynamics(a, b, c), m.mass_matrix(a), m.gravity_vector(a), m.forward_dynamics(a, b, c)]
+
+    def expected(a, b, c):
+        return of(ref, *(np.array(x, dtype=float) for x in (a, b, c)))
+
+    fast = {"strided": tuple(strided), "read-only": tuple(frozen)}
+    want = {what: expected(*vectors) for what, vectors in fast.items()}
+    for name in ("inverse_dynamics", "mass_matrix", "gravity_vector", "forward_dynamics"):
+        monkeypatch.setattr(Model, name, lambda *a, _name=name, **k: pytest.fail(f"{_name} took the general path"))
+    got = {what: of(model, *vectors) for what, vectors in fast.items()}
+    monkeypatch.undo()
+    for what in fast:
+        assert all(rel(g, e) < RTOL for g, e in zip(got[what], want[what])), what
+    odd = {"integers": tuple(np.arange(3 * model.n).reshape(3, -1) % 3 - 1),
            "float32": tuple(strided.astype(np.float32)), "lists": tuple(map(list, strided))}
-    for what, (a, b, c) in odd.items():
-        fa, fb, fc = (np.asarray(x, dtype=float) for x in (a, b, c))
-        for got, expect in ((model.inverse_dynamics(a, b, c), ref.inverse_dynamics(fa, fb, fc)),
-                            (model.mass_matrix(a), ref.mass_matrix(fa)), (model.gravity_vector(a), ref.gravity_vector(fa)),
-                            (model.forward_dynamics(a, b, c), ref.forward_dynamics(fa, fb, fc))):
-            assert rel(got, expect) < RTOL, what
+    for what, vectors in odd.items():
+        assert all(rel(g, e) < RTOL for g, e in zip(of(model, *vectors), expected(*vectors))), what
     assert [len(k.signatures) for k in kernels] == [2, 2, 2]
     with pytest.raises(TypeError, match="No matching definition"):    # sealed: a new type is refused, not compiled
         F.rnea_single(model.params, np.zeros(model.n, dtype=np.float32), np.zeros(model.n), np.zeros(model.n),
                       np.zeros(3), np.empty(model.n))
+
+
+@pytest.mark.slow
+def test_the_seal_holds_when_the_first_model_has_one_joint():
+    """A vector of one entry counts as C-contiguous, so the any-layout signature is named, not sampled: a
+    process whose first numba model is a one-joint arm still runs a 6-joint arm's strided vectors compiled."""
+    code = (
+        "import numpy as np, course_lib\n"
+        "from course_lib import dynamics_fast as F\n"
+        "from course_lib.robot import Link, Robot\n"
+        "link = Link(a=0.0, alpha=0.0, d=0.0, theta=0.0, mass=2.0, com=(0.0, 0.0, 0.0),"
+        " inertia=((0.25, 0.0, 0.0), (0.0, 0.25, 0.0), (0.0, 0.0, 0.5)))\n"
+        "course_lib.compile(Robot(name='rotor', source='test', convention='standard', gravity=(0.0, 0.0, -9.81),"
+        " links=(link,)), 'numba')\n"
+        "m = course_lib.compile(course_lib.load_robot('puma600'), 'numba')\n"
+        "s = np.linspace(-1, 1, 36).reshape(3, 12)[:, ::2]\n"
+        "F.rnea_single(m.params, s[0], s[1], s[2], np.zeros(3), np.empty(6))\n"
+        "print([len(k.signatures) for k in (F.rnea_single, F.crba_single, F.forward_dynamics_single)])\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                       cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "[2, 2, 2]", r.stdout
 
 
 def test_shape_errors(pair):
