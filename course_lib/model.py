@@ -450,10 +450,11 @@ class NumbaModel(Model):
             try:
                 _fast.rnea_single(self.params, q, qd, qdd, self._g0, out)
             except TypeError:
-                return super().inverse_dynamics(q, qd, qdd, gravity)
-            if self._drive:
-                out += self._drive_torque(qd, qdd)
-            return out
+                pass
+            else:
+                if self._drive:
+                    out += self._drive_torque(qd, qdd)
+                return out
         return super().inverse_dynamics(q, qd, qdd, gravity)
 
     def mass_matrix(self, q):
@@ -462,10 +463,11 @@ class NumbaModel(Model):
             try:
                 _fast.crba_single(self.params, q, out)
             except TypeError:
-                return super().mass_matrix(q)
-            if self._add_armature:
-                out.flat[::self.n + 1] += self.armature
-            return out
+                pass
+            else:
+                if self._add_armature:
+                    out.flat[::self.n + 1] += self.armature
+                return out
         return super().mass_matrix(q)
 
     def gravity_vector(self, q, gravity=None):
@@ -474,8 +476,9 @@ class NumbaModel(Model):
             try:
                 _fast.rnea_single(self.params, q, self._rest, self._rest, self._g0, out)
             except TypeError:
-                return super().gravity_vector(q, gravity)
-            return out
+                pass
+            else:
+                return out
         return super().gravity_vector(q, gravity)
 
     def forward_dynamics(self, q, qd, tau, gravity=None):
@@ -484,11 +487,10 @@ class NumbaModel(Model):
             t = tau - self._friction_torque(qd) if self._friction else tau
             out = np.empty(self.n)
             try:
-                done = _fast.forward_dynamics_single(self.params, q, qd, t, self._g0, SINGULAR_PIVOT_RTOL, out)
+                if _fast.forward_dynamics_single(self.params, q, qd, t, self._g0, SINGULAR_PIVOT_RTOL, out):
+                    return out
             except TypeError:
-                done = False
-            if done:
-                return out
+                pass
         return super().forward_dynamics(q, qd, tau, gravity)     # also words the error of a singular M
 
     def _inverse_dynamics(self, q, qd, qdd, g):

@@ -20,17 +20,23 @@ DOORS_TO_THESES = {"__main__.py"}   # the command line, on top
 PRIVATE_IMPORTS_LEFT: set = set()
 
 
+def _resolved(node: ast.ImportFrom, package: list) -> str:
+    """The module a ``from ... import`` names; a relative one resolved against ``package`` (its parts)."""
+    if not node.level:
+        return node.module or ""
+    return ".".join(package[:len(package) - (node.level - 1)] + ([node.module] if node.module else []))
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
 def _imports(path):
     """(module imported, names) for every ``from .x import ...`` of a file, nested ones included."""
-    rel = path.relative_to(PKG)
-    package = list(rel.parts[:-1])
-    out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.ImportFrom) and node.level:
-            base = package[:len(package) - (node.level - 1)]
-            target = ".".join(base + ([node.module] if node.module else []))
-            out.append((target, [a.name for a in node.names]))
-    return out
+    package = list(path.relative_to(PKG).parts[:-1])
+    return [(_resolved(node, package), [a.name for a in node.names])
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+            if isinstance(node, ast.ImportFrom) and node.level]
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PKG)))
@@ -42,7 +48,7 @@ def test_layers(path):
         if not rel.startswith("theses") and rel not in DOORS_TO_THESES:
             assert not target.startswith("theses"), f"{rel} imports the thesis reproductions ({target})"
         if (rel, target) not in PRIVATE_IMPORTS_LEFT and not rel.startswith(target.replace(".", "/")):
-            private = [n for n in names if n.startswith("_") and not (n.startswith("__") and n.endswith("__"))]
+            private = [n for n in names if _private(n)]
             assert not private, f"{rel} imports private names {private} of {target}"
 
 
@@ -59,16 +65,14 @@ def private_reads(path) -> list:
     tree = ast.parse(path.read_text(encoding="utf-8"))
     modules = {}                                # local name -> the course_lib module it is
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] == "course_lib"):
-            base = ".".join(package[:len(package) - (node.level - 1)] + ([node.module] if node.module else [])
-                            ) if node.level else node.module
+        if isinstance(node, ast.ImportFrom) and _resolved(node, package).split(".")[0] == "course_lib":
+            base = _resolved(node, package)
             modules.update({a.asname or a.name: f"{base}.{a.name}" for a in node.names if _is_module(f"{base}.{a.name}")})
         elif isinstance(node, ast.Import):
             modules.update({a.asname: a.name for a in node.names if a.name.startswith("course_lib.") and a.asname})
     return [f"{rel}:{node.lineno}: {node.value.id}.{node.attr}" for node in ast.walk(tree)
             if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in modules
-            and modules[node.value.id] != me and node.attr.startswith("_")
-            and not (node.attr.startswith("__") and node.attr.endswith("__"))]
+            and modules[node.value.id] != me and _private(node.attr)]
 
 
 def test_no_module_reads_another_modules_private_names():
